@@ -1,0 +1,197 @@
+"""The transcribed optimal control problem every solver consumes (paper eq. 3).
+
+    min  Σ_t ℓ_t(x_t, u_t) + h(x_N)
+    s.t. c_t(x_t, u_t, x_{t+1}) = [F(x_t, u_t, x_{t+1}); g_t(x_t, u_t)] = 0,  t < N
+         c_N(x_N) = 0,   x_0 = x̄_0
+
+One CasADi function per kind (stage cost, stage constraint, terminal cost,
+terminal constraint) is shared by all stages; what varies along the horizon
+(targets, weights, which term is active at which stage) is a per-stage parameter
+vector. That makes every stage evaluation of an iteration one batched call
+(`Function.map`), compiled once per problem structure.
+
+Derivatives are taken in tangent coordinates: ``∂/∂δx f(x ⊕ δx)`` at ``δx = 0``,
+so Jacobians and Hessians are on the state manifold.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from problems.codegen import compiled
+from problems.state_space import StateSpace
+
+
+@dataclass
+class StageValues:
+    """Zeroth-order quantities along a trajectory."""
+
+    costs: np.ndarray  # (N,)  ℓ_t
+    c: np.ndarray  # (N, nc)  stage constraints, dynamics rows first
+    terminal_cost: float
+    cT: np.ndarray  # (nT,)
+
+    @property
+    def total_cost(self) -> float:
+        return float(self.costs.sum() + self.terminal_cost)
+
+
+@dataclass
+class StageDerivatives(StageValues):
+    """First and second derivatives of all stages (tangent coordinates).
+
+    ``H`` blocks are the Hessian of the stage Lagrangian ``ℓ + λᵀc`` (eq. 9) over
+    ``(δx, δu, δy)``; with a Gauss–Newton approximation they hold ``ℓ''`` only.
+    """
+
+    lx: np.ndarray = field(default=None)  # (N, ndx)
+    lu: np.ndarray = field(default=None)  # (N, nu)
+    Cx: np.ndarray = field(default=None)  # (N, nc, ndx)
+    Cu: np.ndarray = field(default=None)  # (N, nc, nu)
+    Cy: np.ndarray = field(default=None)  # (N, nc, ndx)
+    H: np.ndarray = field(default=None)  # (N, nz, nz), z = (δx, δu, δy)
+    hx: np.ndarray = field(default=None)  # (ndx,)
+    hxx: np.ndarray = field(default=None)  # (ndx, ndx)  includes λ_N·c_N''
+    CT: np.ndarray = field(default=None)  # (nT, ndx)
+
+
+@dataclass
+class OCP:
+    """Implicit-dynamics OCP: CasADi stage functions + per-stage parameters."""
+
+    space: StateSpace
+    nu: int
+    dt: float
+    x0: np.ndarray
+    stage_cost: ca.Function  # (x, u, p) -> ℓ
+    stage_constraint: ca.Function  # (x, u, y, p) -> c, rows [:n_dynamics] are F(x,u,y)
+    terminal_cost: ca.Function  # (x, p) -> h
+    terminal_constraint: ca.Function  # (x, p) -> c_N
+    stage_params: np.ndarray  # (N, n_p)
+    terminal_params: np.ndarray  # (n_pT,)
+    n_dynamics: int
+    constraint_labels: list[str]  # one per stage-constraint row
+    terminal_labels: list[str]
+    name: str = "ocp"
+    compile: bool = False  # C code generation of the derivative functions
+    cache_dir: str | None = None
+
+    @property
+    def N(self) -> int:
+        return int(self.stage_params.shape[0])
+
+    @property
+    def nc(self) -> int:
+        return int(self.stage_constraint.size1_out(0))
+
+    @property
+    def nT(self) -> int:
+        return int(self.terminal_constraint.size1_out(0))
+
+    @cached_property
+    def _functions(self) -> "_BatchedFunctions":
+        return _BatchedFunctions(self)
+
+    def values(self, xs: np.ndarray, us: np.ndarray) -> StageValues:
+        """Costs and constraint residuals along ``(xs, us)`` (one batched call)."""
+        return self._functions.values(xs, us)
+
+    def derivatives(self, xs: np.ndarray, us: np.ndarray, lams: np.ndarray, lamT: np.ndarray,
+                    exact_hessian: bool = True) -> StageDerivatives:
+        """All stage derivatives of one iteration (one batched call per kind)."""
+        return self._functions.derivatives(xs, us, lams, lamT, exact_hessian)
+
+    def rows(self, label: str) -> np.ndarray:
+        """Indices of the stage-constraint rows carrying ``label``."""
+        return np.array([i for i, lab in enumerate(self.constraint_labels) if lab == label], int)
+
+
+class _BatchedFunctions:
+    """Builds (and optionally compiles) the single-stage evaluation functions once."""
+
+    def __init__(self, ocp: OCP):
+        self.ocp = ocp
+        sp = ocp.space
+        nx, ndx, nu = sp.nx, sp.ndx, ocp.nu
+        nc, nT = ocp.nc, ocp.nT
+        npar = ocp.stage_params.shape[1]
+        npT = len(ocp.terminal_params)
+        x, y = ca.SX.sym("x", nx), ca.SX.sym("y", nx)
+        u, p = ca.SX.sym("u", nu), ca.SX.sym("p", npar)
+        lam, pT, lamT = ca.SX.sym("lam", nc), ca.SX.sym("pT", npT), ca.SX.sym("lamT", nT)
+        dx, du, dy = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu), ca.SX.sym("dy", ndx)
+        self.dims = (nx, ndx, nu, nc, nT)
+
+        # zeroth order
+        l0 = ocp.stage_cost(x, u, p)
+        c0 = ocp.stage_constraint(x, u, y, p)
+        stage_val = ca.Function("stage_val", [x, u, y, p], [ca.densify(ca.vertcat(l0, c0))])
+        term_val = ca.Function("term_val", [x, pT], [ca.densify(ca.vertcat(ocp.terminal_cost(x, pT),
+                                                                            ocp.terminal_constraint(x, pT)))])
+        # derivatives in tangent coordinates
+        z = ca.vertcat(dx, du, dy)
+        zero = ca.DM.zeros(z.shape)
+        xe, ue, ye = sp.integrate_sym(x, dx), u + du, sp.integrate_sym(y, dy)
+        le = ocp.stage_cost(xe, ue, p)
+        ce = ocp.stage_constraint(xe, ue, ye, p)
+        Jc = ca.jacobian(ce, z)
+        gl = ca.gradient(le, z)
+        blobs = {}
+        for exact in (True, False):
+            lag = le + ca.dot(lam, ce) if exact else le
+            Hz = ca.hessian(lag, z)[0]
+            out = ca.vertcat(le, gl[:ndx + nu], ce, ca.vec(Jc.T), ca.vec(Hz))
+            out = ca.substitute(out, z, zero)
+            blobs[exact] = ca.Function(f"stage_der_{'exact' if exact else 'gn'}", [x, u, y, p, lam], [ca.densify(out)])
+        # terminal
+        xT = sp.integrate_sym(x, dx)
+        hT, cTe = ocp.terminal_cost(xT, pT), ocp.terminal_constraint(xT, pT)
+        termblobs = {}
+        for exact in (True, False):
+            lagT = hT + ca.dot(lamT, cTe) if exact else hT
+            outT = ca.vertcat(hT, ca.gradient(hT, dx), cTe, ca.vec(ca.jacobian(cTe, dx).T), ca.vec(ca.hessian(lagT, dx)[0]))
+            outT = ca.substitute(outT, dx, ca.DM.zeros(ndx))
+            termblobs[exact] = ca.Function(f"term_der_{'exact' if exact else 'gn'}", [x, pT, lamT], [ca.densify(outT)])
+        if ocp.compile:
+            build = lambda f: compiled(f, ocp.cache_dir)  # noqa: E731
+            stage_val, term_val = build(stage_val), build(term_val)
+            blobs = {k: build(f) for k, f in blobs.items()}
+            termblobs = {k: build(f) for k, f in termblobs.items()}
+        N = ocp.N
+        self.stage_val = stage_val.map(N)
+        self.term_val = term_val
+        self.stage_der = {k: f.map(N) for k, f in blobs.items()}
+        self.term_der = termblobs
+        self.P = ocp.stage_params.T.copy()
+        self.pT = ocp.terminal_params
+
+    def values(self, xs, us) -> StageValues:
+        xs, us = np.asarray(xs, float), np.asarray(us, float)
+        out = np.asarray(self.stage_val(xs[:-1].T, us.T, xs[1:].T, self.P)).T
+        outT = np.asarray(self.term_val(xs[-1], self.pT)).ravel()
+        return StageValues(costs=out[:, 0].copy(), c=out[:, 1:].copy(), terminal_cost=float(outT[0]), cT=outT[1:].copy())
+
+    def derivatives(self, xs, us, lams, lamT, exact_hessian) -> StageDerivatives:
+        nx, ndx, nu, nc, nT = self.dims
+        N = self.ocp.N
+        xs, us = np.asarray(xs, float), np.asarray(us, float)
+        blob = np.asarray(self.stage_der[bool(exact_hessian)](xs[:-1].T, us.T, xs[1:].T, self.P,
+                                                               np.asarray(lams, float).T)).T
+        nz = 2 * ndx + nu
+        sizes = [1, ndx, nu, nc, nc * nz, nz * nz]
+        parts = np.split(blob, np.cumsum(sizes)[:-1], axis=1)
+        l, lx, lu, c, J, H = parts
+        J = J.reshape(N, nc, nz)
+        tb = np.asarray(self.term_der[bool(exact_hessian)](xs[-1], self.pT, np.asarray(lamT, float))).ravel()
+        tsizes = [1, ndx, nT, nT * ndx, ndx * ndx]
+        hT, hx, cT, CT, hxx = np.split(tb, np.cumsum(tsizes)[:-1])
+        return StageDerivatives(
+            costs=l[:, 0].copy(), c=c.copy(), terminal_cost=float(hT[0]), cT=cT.copy(),
+            lx=lx.copy(), lu=lu.copy(),
+            Cx=np.ascontiguousarray(J[:, :, :ndx]), Cu=np.ascontiguousarray(J[:, :, ndx:ndx + nu]),
+            Cy=np.ascontiguousarray(J[:, :, ndx + nu:]), H=H.reshape(N, nz, nz).copy(),
+            hx=hx.copy(), hxx=hxx.reshape(ndx, ndx).copy(), CT=CT.reshape(nT, ndx).copy(),
+        )

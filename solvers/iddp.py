@@ -1,0 +1,278 @@
+"""Implicit DDP (Jallet, Mansard & Carpentier, ICRA 2022, §II).
+
+* Backward pass: per stage, the proximal KKT system (eq. 17) with primal
+  regularization ρ (eq. 22), solved for the affine gains of control, next state
+  and multipliers (eq. 11): ``δu = k + Kδx``, ``δy = a + Aδx``, ``δλ = ξ + Ξδx``.
+* Forward pass: the *linear* rollout (eq. 13), then ``x ⊕ αδx``, ``u + αδu``,
+  ``λ + αδλ`` with α from Armijo backtracking on the augmented Lagrangian (eq. 23).
+* Outer loop: BCL updates of ``λᵏ``, ``μ`` and the inner tolerance (solvers/bcl.py);
+  stop when ``‖c‖∞ ≤ η*`` (eq. 21) and ``‖∇L‖∞ ≤ ε*``.
+
+Path constraints are stacked with the dynamics in ``c_t`` (the paper's "g_t
+included within f_t"), so every stage has the same constraint size.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+import numpy as np
+
+from problems.ocp import OCP, StageDerivatives
+from solvers.bcl import BCLState, bcl_initial, bcl_update
+from solvers.result import Result
+
+
+@dataclass
+class IDDPOptions:
+    """IDDP constants. ``mu`` is the AL penalty weight (eq. 16), not its inverse."""
+
+    max_iter: int = 500  #: iteration cap (paper §IV: 500)
+    tol_primal: float = 1e-8  #: η*: stop when ‖c‖∞ ≤ η* (eq. 21), dynamics included
+    tol_dual: float = 1e-6  #: ε*: and ‖∇_{x,u} L‖∞ ≤ ε*
+    mu_init: float = 10.0  #: μ₀ (paper: 10 on Solo)
+    mu_factor: float = 10.0  #: BCL penalty increase when ‖c‖ did not fall below η_k
+    mu_max: float = 1e8  #: cap on μ, keeps the KKT systems well scaled
+    eta0: float = 1.0  #: η̄ in η_k = η̄/μ^α
+    omega0: float = 1.0  #: ω̄ in ω_k = ω̄/μ
+    bcl_alpha: float = 0.1  #: exponent α of the η reset after a μ increase
+    bcl_beta: float = 0.9  #: exponent β of the η decrease after a multiplier update
+    rho_init: float = 1e-8  #: primal proximal weight ρ₀ (eq. 22)
+    rho_min: float = 1e-9  #: ρ never drops below this
+    rho_max: float = 1e6  #: beyond this the solve is declared diverged
+    rho_increase: float = 10.0  #: factor on ρ when a stage KKT matrix has the wrong inertia or the line search fails
+    rho_decrease: float = 0.1  #: factor on ρ after an accepted step
+    armijo_c1: float = 1e-4  #: sufficient-decrease constant of the Armijo condition
+    ls_beta: float = 0.5  #: backtracking contraction factor
+    alpha_min: float = 1e-6  #: smallest step tried before the line search is declared failed
+    exact_hessian: bool = True  #: λ·F'' terms in Q (eq. 9); False = Gauss–Newton
+    verbose: bool = False
+    print_every: int = 1
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "IDDPOptions":
+        d = dict(d or {})
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown IDDP option(s) {unknown}; allowed: {sorted(known)}")
+        return cls(**d)
+
+
+@dataclass
+class BackwardPassResult:
+    k: np.ndarray  # (N, nu)
+    K: np.ndarray  # (N, nu, ndx)
+    a: np.ndarray  # (N, ndx)
+    A: np.ndarray  # (N, ndx, ndx)
+    xi: np.ndarray  # (N, nc)
+    Xi: np.ndarray  # (N, nc, ndx)
+    xiT: np.ndarray  # (nT,)
+    XiT: np.ndarray  # (nT, ndx)
+
+
+def backward_pass(d: StageDerivatives, lams: np.ndarray, lam_k: np.ndarray, lamT: np.ndarray,
+                  lamT_k: np.ndarray, mu: float, rho: float) -> BackwardPassResult | None:
+    """Riccati-like recursion on the proximal KKT systems (eq. 17).
+
+    Eliminating ``δλ = μ(ĉ + C_x δx + C_w δw)`` from eq. (17), with
+    ``ĉ = c − (λ − λᵏ)/μ`` and ``w = (u, y)``, leaves one symmetric system per
+    stage whose matrix ``Q_ww + ρI + μ C_wᵀC_w`` must be positive definite (that is
+    the correct inertia of 𝒦_μ); one Cholesky factorization per stage.
+    Returns None when a stage fails the inertia test (caller raises ρ).
+    """
+    N, nc, ndx = d.Cx.shape
+    nu = d.Cu.shape[2]
+    nw = nu + ndx
+    k, K = np.empty((N, nu)), np.empty((N, nu, ndx))
+    a, A = np.empty((N, ndx)), np.empty((N, ndx, ndx))
+    xi, Xi = np.empty((N, nc)), np.empty((N, nc, ndx))
+    # terminal value function: max over δλ_N of the proximal terminal Lagrangian
+    cT_hat = d.cT - (lamT - lamT_k) / mu
+    Vx = d.hx + d.CT.T @ lamT + mu * d.CT.T @ cT_hat
+    Vxx = d.hxx + mu * d.CT.T @ d.CT
+    xiT, XiT = mu * cT_hat, mu * d.CT
+    reg = np.full(nw, rho)
+    for t in range(N - 1, -1, -1):
+        H = d.H[t]
+        Cx, Cw = d.Cx[t], np.concatenate([d.Cu[t], d.Cy[t]], axis=1)
+        lam = lams[t]
+        c_hat = d.c[t] - (lam - lam_k[t]) / mu
+        # eq. (9): gradients of the Hamiltonian Q
+        Qx = d.lx[t] + Cx.T @ lam
+        Qw = np.concatenate([d.lu[t] + d.Cu[t].T @ lam, Vx + d.Cy[t].T @ lam])
+        Qww = H[ndx:, ndx:].copy()
+        Qww[nu:, nu:] += Vxx
+        Qwx = H[ndx:, :ndx]
+        # condensed proximal system
+        muCwT = mu * Cw.T
+        Mww = Qww + muCwT @ Cw
+        Mww[np.diag_indices(nw)] += reg
+        Mwx = Qwx + muCwT @ Cx
+        mw = Qw + muCwT @ c_hat
+        try:
+            L = np.linalg.cholesky(Mww)
+        except np.linalg.LinAlgError:
+            return None
+        rhs = np.concatenate([mw[:, None], Mwx], axis=1)
+        sol = -_cho_solve(L, rhs)
+        kw, Kw = sol[:, 0], sol[:, 1:]
+        k[t], a[t] = kw[:nu], kw[nu:]
+        K[t], A[t] = Kw[:nu], Kw[nu:]
+        xi[t] = mu * (c_hat + Cw @ kw)
+        Xi[t] = mu * (Cx + Cw @ Kw)
+        # value function of stage t (envelope of the saddle point)
+        Vx = Qx + mu * Cx.T @ c_hat + Mwx.T @ kw
+        Vxx = H[:ndx, :ndx] + mu * Cx.T @ Cx + Mwx.T @ Kw
+        Vxx = 0.5 * (Vxx + Vxx.T)
+    return BackwardPassResult(k, K, a, A, xi, Xi, xiT, XiT)
+
+
+def _cho_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
+    from scipy.linalg import solve_triangular
+
+    y = solve_triangular(L, b, lower=True, check_finite=False)
+    return solve_triangular(L.T, y, lower=False, check_finite=False)
+
+
+def linear_rollout(bp: BackwardPassResult, dx0: np.ndarray):
+    """Eq. (13): δx_{t+1} = a + Aδx_t, δu_t = k + Kδx_t, δλ_t = ξ + Ξδx_t."""
+    N, nu = bp.k.shape
+    ndx = bp.a.shape[1]
+    dxs, dus, dlams = np.empty((N + 1, ndx)), np.empty((N, nu)), np.empty(bp.xi.shape)
+    dxs[0] = dx0
+    for t in range(N):
+        dus[t] = bp.k[t] + bp.K[t] @ dxs[t]
+        dlams[t] = bp.xi[t] + bp.Xi[t] @ dxs[t]
+        dxs[t + 1] = bp.a[t] + bp.A[t] @ dxs[t]
+    dlamT = bp.xiT + bp.XiT @ dxs[N]
+    return dxs, dus, dlams, dlamT
+
+
+def lagrangian_gradient(d: StageDerivatives, lams: np.ndarray, lamT: np.ndarray):
+    """∇_x L for x_1..x_N and ∇_u L for u_0..u_{N-1} (x_0 is fixed)."""
+    gx = np.einsum("tcx,tc->tx", d.Cx, lams)
+    gx[:, :] += d.lx
+    gy = np.einsum("tcx,tc->tx", d.Cy, lams)
+    grad_x = np.empty_like(gx)
+    grad_x[:-1] = gx[1:] + gy[:-1]
+    grad_x[-1] = d.hx + d.CT.T @ lamT + gy[-1]
+    grad_u = d.lu + np.einsum("tcu,tc->tu", d.Cu, lams)
+    return grad_x, grad_u
+
+
+def _inf(*arrays) -> float:
+    return max((float(np.max(np.abs(a))) if a.size else 0.0) for a in arrays)
+
+
+def merit(v, lam_k, lamT_k, mu) -> float:
+    """Augmented Lagrangian (eq. 16) with the proximal centre λᵏ: the line-search merit (eq. 23)."""
+    return (v.total_cost + float(np.sum(lam_k * v.c)) + float(lamT_k @ v.cT)
+            + 0.5 * mu * (float(np.sum(v.c ** 2)) + float(v.cT @ v.cT)))
+
+
+def merit_slope(d: StageDerivatives, dxs, dus, lam_k, lamT_k, mu) -> float:
+    """Directional derivative of the merit along (δx, δu) at α = 0."""
+    pi = lam_k + mu * d.c
+    piT = lamT_k + mu * d.cT
+    s = np.sum(d.lx * dxs[:-1]) + np.sum(d.lu * dus)
+    Cdz = (np.einsum("tcx,tx->tc", d.Cx, dxs[:-1]) + np.einsum("tcu,tu->tc", d.Cu, dus)
+           + np.einsum("tcx,tx->tc", d.Cy, dxs[1:]))
+    s += np.sum(pi * Cdz)
+    s += (d.hx + d.CT.T @ piT) @ dxs[-1]
+    return float(s)
+
+
+def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dict | None = None,
+          callback: Callable[[dict], None] | None = None) -> Result:
+    """Solve ``ocp`` from the guess ``(xs0, us0)`` (multipliers start at zero)."""
+    opt = options if isinstance(options, IDDPOptions) else IDDPOptions.from_dict(options)
+    xs, us = np.array(xs0, float), np.array(us0, float)
+    N, nc, nT = ocp.N, ocp.nc, ocp.nT
+    if xs.shape != (N + 1, ocp.space.nx) or us.shape != (N, ocp.nu):
+        raise ValueError(f"initial guess shapes {xs.shape}, {us.shape} do not match N={N}, "
+                         f"nx={ocp.space.nx}, nu={ocp.nu}")
+    lams, lamT = np.zeros((N, nc)), np.zeros(nT)
+    lam_k, lamT_k = lams.copy(), lamT.copy()
+    bcl_kw = dict(eta0=opt.eta0, omega0=opt.omega0, alpha=opt.bcl_alpha, beta=opt.bcl_beta,
+                  mu_factor=opt.mu_factor, mu_max=opt.mu_max, tol_primal=opt.tol_primal, tol_dual=opt.tol_dual)
+    bcl = bcl_initial(opt.mu_init, opt.eta0, opt.omega0, opt.bcl_alpha, opt.tol_primal, opt.tol_dual)
+    rho = opt.rho_init
+    trace: list[dict] = []
+    status, message, K = "max_iter", "", None
+    dx0 = ocp.space.difference(xs[0], ocp.x0)
+    for it in range(opt.max_iter + 1):
+        d = ocp.derivatives(xs, us, lams, lamT, opt.exact_hessian)
+        grad_x, grad_u = lagrangian_gradient(d, lams, lamT)
+        primal = _inf(d.c, d.cT, dx0)
+        dual = _inf(grad_x, grad_u)
+        if not (math.isfinite(primal) and math.isfinite(dual)):
+            status, message = "diverged", f"non-finite residuals at iteration {it}"
+            break
+        if primal <= opt.tol_primal and dual <= opt.tol_dual:
+            status = "converged"
+            break
+        # BCL outer update when the inner (proximal) problem is solved to ω_k, eq. (19)
+        for _ in range(20):
+            prox = _inf(d.c - (lams - lam_k) / bcl.mu, d.cT - (lamT - lamT_k) / bcl.mu)
+            if max(dual, prox) > bcl.omega:
+                break
+            bcl, accept = bcl_update(bcl, primal, **bcl_kw)
+            if accept:
+                lam_k, lamT_k = lams.copy(), lamT.copy()
+        if it == opt.max_iter:
+            break
+        v0 = merit(d, lam_k, lamT_k, bcl.mu)
+        alpha, bp = None, None
+        while rho <= opt.rho_max:
+            bp = backward_pass(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
+            if bp is None:
+                rho *= opt.rho_increase
+                continue
+            dxs, dus, dlams, dlamT = linear_rollout(bp, dx0)
+            slope = merit_slope(d, dxs, dus, lam_k, lamT_k, bcl.mu)
+            alpha = _armijo(ocp, xs, us, dxs, dus, v0, slope, lam_k, lamT_k, bcl.mu, opt)
+            if alpha is not None:
+                break
+            rho *= opt.rho_increase
+        if alpha is None:
+            status, message = "diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {it}"
+            break
+        xs = ocp.space.integrate(xs, alpha * dxs)
+        us = us + alpha * dus
+        lams = lams + alpha * dlams
+        lamT = lamT + alpha * dlamT
+        dx0 = ocp.space.difference(xs[0], ocp.x0)
+        K = bp.K
+        entry = dict(iter=it, primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho, alpha=alpha,
+                     merit=v0, cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
+        trace.append(entry)
+        if callback is not None:
+            callback(entry)
+        if opt.verbose and it % opt.print_every == 0:
+            print(f"[iddp] it={it:3d} cost={d.total_cost:.6e} prim={primal:.2e} dual={dual:.2e} "
+                  f"mu={bcl.mu:.1e} rho={rho:.1e} alpha={alpha:.3f}")
+        rho = max(opt.rho_min, rho * opt.rho_decrease)
+    final = dict(iter=len(trace), primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho,
+                 alpha=float("nan"), merit=float("nan"), cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
+    trace.append(final)
+    return Result(status=status, xs=xs, us=us, iterations=len(trace) - 1, trace=trace, lams=lams, lamT=lamT,
+                  K=K, message=message, solver="iddp")
+
+
+def _armijo(ocp, xs, us, dxs, dus, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
+    """Backtracking on the merit (eq. 23); None when no step in [alpha_min, 1] decreases it enough."""
+    alpha = 1.0
+    slack = 1e-13 * max(1.0, abs(v0))  # round-off floor: near the solution the merit is flat
+    while alpha >= opt.alpha_min:
+        xt = ocp.space.integrate(xs, alpha * dxs)
+        vt = ocp.values(xt, us + alpha * dus)
+        val = merit(vt, lam_k, lamT_k, mu)
+        if math.isfinite(val) and val <= v0 + opt.armijo_c1 * alpha * min(slope, 0.0) + slack:
+            return alpha
+        alpha *= opt.ls_beta
+    return None
+
+
+__all__ = ["IDDPOptions", "solve", "backward_pass", "linear_rollout", "lagrangian_gradient", "merit", "asdict"]
