@@ -47,6 +47,8 @@ class IDDPOptions:
     ls_beta: float = 0.5  #: backtracking contraction factor
     alpha_min: float = 1e-6  #: smallest step tried before the line search is declared failed
     exact_hessian: bool = True  #: λ·F'' terms in Q (eq. 9); False = Gauss–Newton
+    hessian_multipliers: str = "current"  #: λ in λ·F'': "current" (eq. 9) or "estimate" (λᵏ + μc)
+    merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
     print_every: int = 1
 
@@ -166,28 +168,46 @@ def _inf(*arrays) -> float:
     return max((float(np.max(np.abs(a))) if a.size else 0.0) for a in arrays)
 
 
-def merit(v, lam_k, lamT_k, mu) -> float:
-    """Augmented Lagrangian (eq. 16) with the proximal centre λᵏ: the line-search merit (eq. 23)."""
-    return (v.total_cost + float(np.sum(lam_k * v.c)) + float(lamT_k @ v.cT)
-            + 0.5 * mu * (float(np.sum(v.c ** 2)) + float(v.cT @ v.cT)))
+def merit(v, lam_k, lamT_k, mu, lams=None, lamT=None) -> float:
+    """Line-search merit.
+
+    Primal AL (eq. 16/23) ``f + λᵏᵀc + μ/2‖c‖²``; when the inner multipliers ``λ`` are
+    given, the primal–dual AL adds ``1/(2μ)‖μc − (λ − λᵏ)‖²``, which is zero exactly
+    on the first-order estimate ``λ = λᵏ + μc`` and so lets the line search judge the
+    dual step too (Gill & Robinson 2012, the paper's ref. [36]).
+    """
+    val = (v.total_cost + float(np.sum(lam_k * v.c)) + float(lamT_k @ v.cT)
+           + 0.5 * mu * (float(np.sum(v.c ** 2)) + float(v.cT @ v.cT)))
+    if lams is not None:
+        r, rT = mu * v.c - (lams - lam_k), mu * v.cT - (lamT - lamT_k)
+        val += 0.5 / mu * (float(np.sum(r ** 2)) + float(rT @ rT))
+    return val
 
 
-def merit_slope(d: StageDerivatives, dxs, dus, lam_k, lamT_k, mu) -> float:
-    """Directional derivative of the merit along (δx, δu) at α = 0."""
+def merit_slope(d: StageDerivatives, dxs, dus, lam_k, lamT_k, mu, lams=None, lamT=None, dlams=None,
+                dlamT=None) -> float:
+    """Directional derivative of `merit` along (δx, δu[, δλ]) at α = 0."""
     pi = lam_k + mu * d.c
     piT = lamT_k + mu * d.cT
+    dual_term = 0.0
+    if lams is not None:
+        r, rT = mu * d.c - (lams - lam_k), mu * d.cT - (lamT - lamT_k)
+        pi, piT = pi + r, piT + rT
+        dual_term = -(float(np.sum(r * dlams)) + float(rT @ dlamT)) / mu
     s = np.sum(d.lx * dxs[:-1]) + np.sum(d.lu * dus)
     Cdz = (np.einsum("tcx,tx->tc", d.Cx, dxs[:-1]) + np.einsum("tcu,tu->tc", d.Cu, dus)
            + np.einsum("tcx,tx->tc", d.Cy, dxs[1:]))
     s += np.sum(pi * Cdz)
     s += (d.hx + d.CT.T @ piT) @ dxs[-1]
-    return float(s)
+    return float(s) + dual_term
 
 
 def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dict | None = None,
           callback: Callable[[dict], None] | None = None) -> Result:
     """Solve ``ocp`` from the guess ``(xs0, us0)`` (multipliers start at zero)."""
     opt = options if isinstance(options, IDDPOptions) else IDDPOptions.from_dict(options)
+    if opt.merit not in ("al", "pdal"):
+        raise ValueError(f"solver.options.merit must be 'al' or 'pdal', got {opt.merit!r}")
     xs, us = np.array(xs0, float), np.array(us0, float)
     N, nc, nT = ocp.N, ocp.nc, ocp.nT
     if xs.shape != (N + 1, ocp.space.nx) or us.shape != (N, ocp.nu):
@@ -203,7 +223,12 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     status, message, K = "max_iter", "", None
     dx0 = ocp.space.difference(xs[0], ocp.x0)
     for it in range(opt.max_iter + 1):
-        d = ocp.derivatives(xs, us, lams, lamT, opt.exact_hessian)
+        if opt.hessian_multipliers == "estimate":
+            v = ocp.values(xs, us)
+            lh, lhT = lam_k + bcl.mu * v.c, lamT_k + bcl.mu * v.cT
+        else:
+            lh, lhT = lams, lamT
+        d = ocp.derivatives(xs, us, lh, lhT, opt.exact_hessian)
         grad_x, grad_u = lagrangian_gradient(d, lams, lamT)
         primal = _inf(d.c, d.cT, dx0)
         dual = _inf(grad_x, grad_u)
@@ -223,7 +248,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 lam_k, lamT_k = lams.copy(), lamT.copy()
         if it == opt.max_iter:
             break
-        v0 = merit(d, lam_k, lamT_k, bcl.mu)
+        pd = opt.merit == "pdal"
+        v0 = merit(d, lam_k, lamT_k, bcl.mu, *((lams, lamT) if pd else ()))
         alpha, bp = None, None
         while rho <= opt.rho_max:
             bp = backward_pass(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
@@ -231,8 +257,9 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 rho *= opt.rho_increase
                 continue
             dxs, dus, dlams, dlamT = linear_rollout(bp, dx0)
-            slope = merit_slope(d, dxs, dus, lam_k, lamT_k, bcl.mu)
-            alpha = _armijo(ocp, xs, us, dxs, dus, v0, slope, lam_k, lamT_k, bcl.mu, opt)
+            duals = (lams, lamT, dlams, dlamT) if pd else None
+            slope = merit_slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, *(duals or ()))
+            alpha = _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             if alpha is not None:
                 break
             rho *= opt.rho_increase
@@ -245,14 +272,14 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         lamT = lamT + alpha * dlamT
         dx0 = ocp.space.difference(xs[0], ocp.x0)
         K = bp.K
-        entry = dict(iter=it, primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho, alpha=alpha,
+        entry = dict(iter=it, primal_residual=primal, dual_residual=dual, prox_residual=prox, mu=bcl.mu, rho=rho, alpha=alpha,
                      merit=v0, cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
         trace.append(entry)
         if callback is not None:
             callback(entry)
         if opt.verbose and it % opt.print_every == 0:
             print(f"[iddp] it={it:3d} cost={d.total_cost:.6e} prim={primal:.2e} dual={dual:.2e} "
-                  f"mu={bcl.mu:.1e} rho={rho:.1e} alpha={alpha:.3f}")
+                  f"prox={prox:.2e} mu={bcl.mu:.1e} rho={rho:.1e} alpha={alpha:.3g} omega={bcl.omega:.1e}")
         rho = max(opt.rho_min, rho * opt.rho_decrease)
     final = dict(iter=len(trace), primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho,
                  alpha=float("nan"), merit=float("nan"), cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
@@ -261,14 +288,18 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                   K=K, message=message, solver="iddp")
 
 
-def _armijo(ocp, xs, us, dxs, dus, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
+def _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
     """Backtracking on the merit (eq. 23); None when no step in [alpha_min, 1] decreases it enough."""
     alpha = 1.0
     slack = 1e-13 * max(1.0, abs(v0))  # round-off floor: near the solution the merit is flat
     while alpha >= opt.alpha_min:
         xt = ocp.space.integrate(xs, alpha * dxs)
         vt = ocp.values(xt, us + alpha * dus)
-        val = merit(vt, lam_k, lamT_k, mu)
+        if duals is None:
+            val = merit(vt, lam_k, lamT_k, mu)
+        else:
+            lams, lamT, dlams, dlamT = duals
+            val = merit(vt, lam_k, lamT_k, mu, lams + alpha * dlams, lamT + alpha * dlamT)
         if math.isfinite(val) and val <= v0 + opt.armijo_c1 * alpha * min(slope, 0.0) + slack:
             return alpha
         alpha *= opt.ls_beta

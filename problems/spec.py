@@ -1,0 +1,134 @@
+"""A problem specification (robot + terms + horizon) and its transcription with an
+integrator into the implicit OCP of `problems/ocp.py`."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from problems.ocp import OCP
+from problems.robot import Robot
+from problems.terms import RUNNING, Term
+
+
+@dataclass
+class ProblemSpec:
+    """What is solved: data only (no solver, no integrator)."""
+
+    name: str
+    robot: Robot
+    T: float  # horizon [s]
+    q0: np.ndarray
+    v0: np.ndarray
+    terms: list[Term]
+    tolerance: float = 1e-6  #: a hard task constraint counts as met when |r|∞ ≤ tolerance
+    contact_frames: list[str] = field(default_factory=list)  # feet held fixed (constrained integrator)
+    info: dict[str, Any] = field(default_factory=dict)  # waypoints etc., for reports
+
+    @property
+    def x0(self) -> np.ndarray:
+        return np.concatenate([self.q0, self.v0])
+
+    def stages_of(self, term: Term, dt: float) -> list[int]:
+        """Stage indices of a term on the grid of step ``dt`` (``N`` is the terminal node)."""
+        N = horizon_steps(self.T, dt)
+        if term.times == RUNNING:
+            return list(range(N))
+        out = []
+        for t in term.times:
+            k = round(float(t) / dt)
+            if abs(k * dt - float(t)) > 1e-9 * max(1.0, abs(t)) or not 0 <= k <= N:
+                raise ValueError(f"term {term.name!r}: time {t} is not on the grid of dt={dt} over T={self.T}")
+            out.append(k)
+        return out
+
+
+def horizon_steps(T: float, dt: float) -> int:
+    """N = T/dt, which must be a whole number."""
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    N = round(T / dt)
+    if N < 1 or abs(N * dt - T) > 1e-9 * max(1.0, T):
+        raise ValueError(f"T={T} is not a multiple of dt={dt}")
+    return N
+
+
+def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: bool = False,
+               penalty_weight: float = 600.0, compile: bool = False, cache_dir: str | None = None) -> OCP:
+    """Build the implicit OCP: dynamics ``F`` from ``integrator``, terms as costs / constraints.
+
+    ``hard_as_penalty`` turns every hard term into ``w_g‖r‖²`` (paper eq. 32) for the
+    penalty-based baselines; the harness still measures the hard-constraint errors.
+    """
+    robot = spec.robot
+    N = horizon_steps(spec.T, dt)
+    space = integrator.state_space(robot, spec)
+    F = integrator.residual(robot, spec, dt)
+    nx, nu, nq, nv = space.nx, robot.nu, robot.nq, robot.nv
+    x, y, u = ca.SX.sym("x", nx), ca.SX.sym("y", nx), ca.SX.sym("u", nu)
+    q, v = x[:nq], x[nq:nq + nv]
+
+    run_params, term_params = [], []  # (term, slice into the parameter vector)
+    run_cost, run_cons, run_labels = 0, [], []
+    fin_cost, fin_cons, fin_labels = 0, [], []
+    p_run, p_fin = [], []  # symbolic parameter pieces
+    stage_values = []  # (stage indices, column offset, values) to fill the numeric parameter arrays
+    for term in spec.terms:
+        stages = spec.stages_of(term, dt)
+        hard = term.hard and not hard_as_penalty
+        weight = penalty_weight if (term.hard and hard_as_penalty) else term.weight
+        running = [k for k in stages if k < N]
+        terminal = N in stages
+        target = np.asarray(term.target, float).ravel()
+        if running:
+            flag, tgt = ca.SX.sym(f"{term.name}_on"), ca.SX.sym(f"{term.name}_tgt", target.size)
+            r = term.residual(robot, q, v, u, tgt)
+            if hard:
+                run_cons.append(flag * r)
+                run_labels += [term.name] * r.numel()
+            else:
+                scale = dt if term.integral else 1.0
+                run_cost = run_cost + flag * (0.5 * weight * scale) * ca.sumsqr(r)
+            offset = sum(int(pp.numel()) for pp in p_run)
+            p_run += [flag, tgt]
+            stage_values.append((running, offset, np.concatenate([[1.0], target])))
+        if terminal:
+            if term.uses_control:
+                raise ValueError(f"term {term.name!r} depends on the control and cannot apply at t = T")
+            tgt = ca.SX.sym(f"{term.name}_tgtT", target.size)
+            r = term.residual(robot, q, v, ca.DM.zeros(nu), tgt)
+            if hard:
+                fin_cons.append(r)
+                fin_labels += [term.name] * r.numel()
+            else:
+                fin_cost = fin_cost + 0.5 * weight * ca.sumsqr(r)
+            p_fin.append(tgt)
+            term_params.append(target)
+    p = ca.vertcat(*p_run) if p_run else ca.SX.sym("p", 0)
+    pT = ca.vertcat(*p_fin) if p_fin else ca.SX.sym("pT", 0)
+    params = np.zeros((N, int(p.numel())))
+    for stages, offset, values in stage_values:
+        params[np.asarray(stages)[:, None], offset + np.arange(values.size)] = values
+    Fxuy = F(x, u, y)
+    cons = ca.vertcat(Fxuy, *run_cons)
+    xT = x
+    return OCP(
+        space=space, nu=nu, dt=dt, x0=integrator.initial_state(robot, spec),
+        stage_cost=ca.Function("l", [x, u, p], [run_cost + 0 * ca.sum1(u)]),
+        stage_constraint=ca.Function("c", [x, u, y, p], [cons]),
+        terminal_cost=ca.Function("h", [xT, pT], [fin_cost + 0 * ca.sum1(xT)]),
+        terminal_constraint=ca.Function("cT", [xT, pT], [ca.vertcat(*fin_cons) if fin_cons else ca.SX(0, 1)]),
+        stage_params=params, terminal_params=np.concatenate(term_params) if term_params else np.zeros(0),
+        n_dynamics=int(Fxuy.numel()), constraint_labels=["dynamics"] * int(Fxuy.numel()) + run_labels,
+        terminal_labels=fin_labels, name=spec.name, compile=compile, cache_dir=cache_dir,
+    )
+
+
+def initial_guess(spec: ProblemSpec, ocp: OCP) -> tuple[np.ndarray, np.ndarray]:
+    """The one guess policy every solver gets: the initial state held over the horizon
+    and the gravity-compensating control at ``q0`` (least squares through ``B``)."""
+    xs = np.tile(ocp.x0, (ocp.N + 1, 1))
+    us = np.tile(spec.robot.gravity_compensation(spec.q0), (ocp.N, 1))
+    return xs, us

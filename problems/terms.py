@@ -1,0 +1,137 @@
+"""Cost and constraint terms: the vocabulary a task is written in.
+
+A term is a residual ``r(q, v, u; target)``, the times at which it applies, and
+whether it is a *hard* constraint (``r = 0``) or a *penalty* (``w/2‖r‖²``,
+times Δt when it is a running cost). The same terms are transcribed for IDDP
+(hard constraints as constraints), turned into quadratic penalties for the
+penalty-based baselines (paper eq. 32), or compiled into native Crocoddyl
+residual models.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+#: time value meaning "every running stage" (t = 0 … T−dt)
+RUNNING = "running"
+
+
+@dataclass
+class Term(ABC):
+    """Base term. ``times``: list of times in seconds (``T`` = the terminal node) or RUNNING."""
+
+    name: str
+    times: list[float] | str = RUNNING
+    hard: bool = False
+    weight: float = 1.0
+    target: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    #: whether the residual needs the control (then it cannot apply at the terminal node)
+    uses_control = False
+
+    @property
+    def integral(self) -> bool:
+        """Running penalties approximate ∫ w/2‖r‖² dt and are scaled by Δt."""
+        return self.times == RUNNING
+
+    @abstractmethod
+    def dim(self, robot) -> int:
+        """Number of residual rows."""
+
+    @abstractmethod
+    def residual(self, robot, q, v, u, target):
+        """Symbolic residual (CasADi SX)."""
+
+
+@dataclass
+class ControlEffort(Term):
+    """r = u (running cost ½ w ‖u‖² Δt)."""
+
+    uses_control = True
+
+    def dim(self, robot):
+        return robot.nu
+
+    def residual(self, robot, q, v, u, target):
+        return u - target if target.numel() else u
+
+
+@dataclass
+class GravityCompensatedEffort(Term):
+    """r = u − g(q): torque beyond gravity compensation (Crocoddyl's ResidualModelControlGrav),
+    for fully actuated robots (``B = I``)."""
+
+    uses_control = True
+
+    def dim(self, robot):
+        return robot.nu
+
+    def residual(self, robot, q, v, u, target):
+        if robot.nu != robot.nv:
+            raise ValueError(f"{type(self).__name__} needs a fully actuated robot; {robot.name} has nu={robot.nu}, nv={robot.nv}")
+        return u - robot.sym.gravity_torque(q)
+
+
+@dataclass
+class JointVelocity(Term):
+    """r = v − v̄ (zero by default: the robot at rest)."""
+
+    def dim(self, robot):
+        return robot.nv
+
+    def residual(self, robot, q, v, u, target):
+        return v - target if target.numel() else v
+
+
+@dataclass
+class ConfigurationTarget(Term):
+    """r = q ⊖ q̄ on the configuration manifold (``selection`` keeps some tangent rows)."""
+
+    selection: list[int] | None = None
+
+    def dim(self, robot):
+        return robot.nv if self.selection is None else len(self.selection)
+
+    def residual(self, robot, q, v, u, target):
+        r = robot.sym.difference(target, q)
+        return r if self.selection is None else r[self.selection]
+
+
+@dataclass
+class FramePosition(Term):
+    """r = p_frame(q) − p̄ (world frame), e.g. an end-effector waypoint."""
+
+    frame: str = ""
+
+    def dim(self, robot):
+        return 3
+
+    def residual(self, robot, q, v, u, target):
+        _, p = robot.sym.frame_placement(q, robot.frame_id(self.frame))
+        return p - target
+
+
+@dataclass
+class FrameVelocity(Term):
+    """r = spatial velocity of the frame in its LOCAL frame (6: linear, angular), or its
+    linear part only (``linear_only``); zero target."""
+
+    frame: str = ""
+    linear_only: bool = False
+
+    def dim(self, robot):
+        return 3 if self.linear_only else 6
+
+    def residual(self, robot, q, v, u, target):
+        w = robot.sym.frame_velocity(q, v, robot.frame_id(self.frame))
+        return w[:3] if self.linear_only else w
+
+
+def residual_function(term: Term, robot, nq: int, nv: int, nu: int) -> ca.Function:
+    """``r(q, v, u, target)`` as a CasADi function."""
+    q, v, u = ca.SX.sym("q", nq), ca.SX.sym("v", nv), ca.SX.sym("u", nu)
+    tgt = ca.SX.sym("target", int(np.size(term.target)))
+    return ca.Function(term.name, [q, v, u, tgt], [term.residual(robot, q, v, u, tgt)])

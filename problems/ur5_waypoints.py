@@ -1,0 +1,63 @@
+"""UR5 waypoints (paper §IV, "pick-and-place"): the end-effector passes through
+``p₀`` at ``t₀`` and ``p₁`` at ``t₁``, reaches ``p_T`` at ``T`` and the arm is at
+rest there; all hard constraints. Waypoints are drawn reproducibly by ``seed``
+as end-effector positions of random configurations (hence reachable)."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from problems.robot import Robot
+from problems.spec import ProblemSpec
+from problems.terms import ControlEffort, FramePosition, FrameVelocity, GravityCompensatedEffort, JointVelocity
+
+
+def sample_waypoints(robot: Robot, frame: str, q_center: np.ndarray, spread: float, n: int, seed: int,
+                     min_height: float) -> np.ndarray:
+    """``n`` end-effector positions of configurations ``q_center + U(−spread, spread)``,
+    rejecting those below ``min_height`` (the table)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(10000):
+        q = q_center + rng.uniform(-spread, spread, size=q_center.size)
+        p = robot.frame_position(q, frame)
+        if p[2] >= min_height:
+            out.append(p)
+            if len(out) == n:
+                return np.array(out)
+    raise RuntimeError("could not sample waypoints above min_height; lower it or widen the spread")
+
+
+def build(seed: int = 0, T: float = 1.0, waypoint_times: Sequence[float] = (0.3, 0.7),
+          q0: Sequence[float] = (0.0, -1.2, 1.5, -1.9, -1.57, 0.0), ee_frame: str = "tool0",
+          waypoint_spread: float = 0.8, min_height: float = 0.05, control_weight: float = 1e-2,
+          velocity_weight: float = 0.1, terminal_rest: str = "joint_velocity", effort: str = "gravity_compensated",
+          tolerance: float = 1e-6) -> ProblemSpec:
+    """``terminal_rest``: ``joint_velocity`` (v_N = 0) or ``ee_velocity`` (6D end-effector
+    twist = 0). Both mean "at rest" away from singularities; see paper/PROTOCOL.md.
+    ``effort``: running cost on ``u − g(q)`` (``gravity_compensated``) or on ``u`` (``torque``)."""
+    if not 0 < waypoint_times[0] < waypoint_times[1] < T:
+        raise ValueError(f"waypoint_times must satisfy 0 < t0 < t1 < T={T}, got {list(waypoint_times)}")
+    robot = Robot("ur5")
+    q0 = np.asarray(q0, float)
+    pts = sample_waypoints(robot, ee_frame, q0, waypoint_spread, 3, seed, min_height)
+    rest = {
+        "joint_velocity": lambda: JointVelocity("terminal_rest", times=[T], hard=True, target=np.zeros(robot.nv)),
+        "ee_velocity": lambda: FrameVelocity("terminal_rest", times=[T], hard=True, frame=ee_frame),
+    }
+    if terminal_rest not in rest:
+        raise ValueError(f"problem.terminal_rest must be one of {sorted(rest)}, got {terminal_rest!r}")
+    efforts = {"gravity_compensated": GravityCompensatedEffort, "torque": ControlEffort}
+    if effort not in efforts:
+        raise ValueError(f"problem.effort must be one of {sorted(efforts)}, got {effort!r}")
+    terms = [
+        efforts[effort]("control", weight=control_weight),
+        JointVelocity("velocity", weight=velocity_weight, target=np.zeros(robot.nv)),
+        FramePosition("waypoint_0", times=[waypoint_times[0]], hard=True, target=pts[0], frame=ee_frame),
+        FramePosition("waypoint_1", times=[waypoint_times[1]], hard=True, target=pts[1], frame=ee_frame),
+        FramePosition("terminal_position", times=[T], hard=True, target=pts[2], frame=ee_frame),
+        rest[terminal_rest](),
+    ]
+    return ProblemSpec(name="ur5_waypoints", robot=robot, T=T, q0=q0, v0=np.zeros(robot.nv), terms=terms,
+                       tolerance=tolerance, info={"waypoints": pts.tolist(), "seed": seed})
