@@ -14,13 +14,14 @@ included within f_t"), so every stage has the same constraint size.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from problems.ocp import OCP, StageDerivatives
-from solvers.bcl import BCLState, bcl_initial, bcl_update
+from solvers.base import Solver
+from solvers.bcl import bcl_initial, bcl_update
 from solvers.result import Result
 
 
@@ -306,4 +307,21 @@ def _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, mu, opt) -> 
     return None
 
 
-__all__ = ["IDDPOptions", "solve", "backward_pass", "linear_rollout", "lagrangian_gradient", "merit", "asdict"]
+
+
+class IDDP(Solver):
+    """IDDP as a plug-in: implicit transcription with hard constraints, any integrator."""
+
+    name = "iddp"
+
+    def __init__(self, compile: bool = False, cache_dir: str | None = None, **options):
+        super().__init__(**options)
+        IDDPOptions.from_dict(self.options)  # fail early on a bad option name
+        self.compile, self.cache_dir = compile, cache_dir
+
+    def solve_problem(self, spec, integrator, dt, callback=None) -> Result:
+        from problems.spec import initial_guess, transcribe
+
+        ocp = transcribe(spec, integrator, dt, compile=self.compile, cache_dir=self.cache_dir)
+        xs, us = initial_guess(spec, ocp)
+        return solve(ocp, xs, us, self.options, callback=callback)

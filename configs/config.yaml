@@ -1,0 +1,12 @@
+# Default configuration of `python -m runners.solve` (and `make run`).
+# Every key is documented in README.md ("Configuration keys").
+defaults:
+  - problem: ur5_waypoints
+  - integrator: euler
+  - solver: iddp
+  - _self_
+
+dt: 0.05          # integration time step [s]; the problem's horizon T must be a multiple of it
+seed: 0           # instance seed (waypoints of ur5_waypoints); an integer
+verbose: true     # one progress line every `print_every` iterations
+print_every: 10
