@@ -1,0 +1,110 @@
+"""The harness's own evaluation of a returned trajectory, the same for every solver.
+
+Pure module (no Hydra, no IO): ``evaluate(spec, integrator, dt, result)`` rebuilds
+the *hard* transcription of the task (hard terms as constraints, penalties as
+costs — whatever the solver used internally) and measures on ``(xs, us)``:
+
+* ``cost``: the task objective without any penalty on hard terms;
+* ``constraint_errors``: ``max |r|`` per hard task term (path and terminal rows);
+* ``max_constraint_violation``: the largest of those (0 when there are none);
+* ``max_dynamics_defect``: ``max |F(x_k, u_k, x_{k+1})|`` over the dynamics rows;
+* ``initial_state_defect``: ``|x_0 ⊖ x̄_0|∞`` (a trajectory must start at the initial state);
+* ``energy_residual``: ``Σ_k |ΔE_m,k − ⟨B u_k, q_{k+1} ⊖ q_k⟩|`` with ``E_m`` from Pinocchio,
+  the discrete work–energy balance (zero for an integrator that conserves it exactly);
+* ``final_joint_speed``: ``|v_N|∞``;
+* ``success``: the solver reports convergence **and** every hard constraint, the dynamics and
+  the initial state are met to ``spec.tolerance`` — measured here, never taken from the solver.
+
+Non-finite trajectories give non-finite metrics and ``success = False``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from problems.spec import transcribe
+
+#: scalar metric names `evaluate` returns (besides the ``constraint_errors`` dict)
+SCALAR_METRICS = ("success", "cost", "max_constraint_violation", "max_dynamics_defect",
+                  "initial_state_defect", "energy_residual", "final_joint_speed")
+
+
+def _absmax(a: np.ndarray) -> float:
+    """``max |a|`` (0 for an empty array; NaN if any entry is NaN)."""
+    a = np.asarray(a, float)
+    if a.size == 0:
+        return 0.0
+    if np.isnan(a).any():
+        return math.nan
+    return float(np.max(np.abs(a)))
+
+
+def constraint_errors(ocp, values) -> dict[str, float]:
+    """``{term name: max |r|}`` over the hard path rows (by label) and terminal rows."""
+    errors: dict[str, float] = {}
+    labels = list(ocp.constraint_labels[ocp.n_dynamics:])
+    path = values.c[:, ocp.n_dynamics:]
+    for name in dict.fromkeys(labels):  # first-appearance order, unique
+        cols = [i for i, lab in enumerate(labels) if lab == name]
+        errors[name] = _absmax(path[:, cols])
+    for name in dict.fromkeys(ocp.terminal_labels):
+        rows = [i for i, lab in enumerate(ocp.terminal_labels) if lab == name]
+        err = _absmax(values.cT[rows])
+        errors[name] = max(errors[name], err) if name in errors else err
+    return errors
+
+
+def energy_residual(robot, xs: np.ndarray, us: np.ndarray) -> float:
+    """``Σ_k |E_m(q_{k+1}, v_{k+1}) − E_m(q_k, v_k) − ⟨B u_k, q_{k+1} ⊖ q_k⟩|``.
+
+    ``E_m`` = kinetic + potential energy (Pinocchio); ``⊖`` is ``pinocchio.difference``
+    (the displacement on the configuration manifold). States are ``x = (q, v, …)``;
+    anything after ``v`` (contact impulses) is ignored.
+    """
+    xs, us = np.asarray(xs, float), np.asarray(us, float)
+    nq, nv = robot.nq, robot.nv
+    if not (np.isfinite(xs).all() and np.isfinite(us).all()):
+        return math.nan
+    qs, vs = xs[:, :nq], xs[:, nq:nq + nv]
+    energies = np.array([robot.mechanical_energy(q, v) for q, v in zip(qs, vs)])
+    total = 0.0
+    for k in range(len(us)):
+        dq = pin.difference(robot.model, qs[k], qs[k + 1])
+        work = float((robot.B @ us[k]) @ dq)
+        total += abs(energies[k + 1] - energies[k] - work)
+    return float(total)
+
+
+def evaluate(spec, integrator, dt: float, result) -> dict:
+    """All harness metrics of ``result`` (see the module docstring)."""
+    robot = spec.robot
+    ocp = transcribe(spec, integrator, dt)  # hard transcription, built once per call
+    xs, us = np.asarray(result.xs, float), np.asarray(result.us, float)
+    N = ocp.N
+    if xs.shape != (N + 1, ocp.space.nx) or us.shape != (N, ocp.nu):
+        raise ValueError(f"result trajectory shapes xs {xs.shape}, us {us.shape} do not match "
+                         f"N={N}, nx={ocp.space.nx}, nu={ocp.nu}")
+    values = ocp.values(xs, us)
+    errors = constraint_errors(ocp, values)
+    max_violation = max(errors.values()) if errors else 0.0
+    if any(math.isnan(e) for e in errors.values()):
+        max_violation = math.nan
+    dyn = _absmax(values.c[:, :ocp.n_dynamics])
+    x0_defect = _absmax(ocp.space.difference(ocp.x0, xs[0]))
+    cost = values.total_cost
+    tol = float(spec.tolerance)
+    success = bool(result.solver_converged and math.isfinite(cost)
+                   and max_violation <= tol and dyn <= tol and x0_defect <= tol)
+    return {
+        "success": success,
+        "cost": float(cost),
+        "constraint_errors": errors,
+        "max_constraint_violation": float(max_violation),
+        "max_dynamics_defect": float(dyn),
+        "initial_state_defect": float(x0_defect),
+        "energy_residual": energy_residual(robot, xs, us),
+        "final_joint_speed": _absmax(xs[-1, robot.nq:robot.nq + robot.nv]),
+        "N": N,
+    }

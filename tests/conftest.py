@@ -1,0 +1,29 @@
+"""Shared fixtures: robots are loaded lazily (never at import) and once per session."""
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from problems.robot import Robot
+
+
+@pytest.fixture(scope="session")
+def robots():
+    cache = {}
+
+    def get(name: str, actuated=None) -> Robot:
+        key = (name, tuple(actuated) if actuated else None)
+        if key not in cache:
+            cache[key] = Robot(name, actuated=actuated)
+        return cache[key]
+
+    return get
+
+
+def random_state(robot: Robot, rng: np.random.Generator, v_scale: float = 1.0) -> np.ndarray:
+    """A random (q, v) with a finite free-flyer translation range."""
+    m = robot.model.copy()
+    if robot.has_free_flyer:
+        m.lowerPositionLimit[:3], m.upperPositionLimit[:3] = -1.0, 1.0
+    lo, hi = np.maximum(m.lowerPositionLimit, -np.pi), np.minimum(m.upperPositionLimit, np.pi)
+    q = pin.randomConfiguration(m, lo, hi)
+    return np.concatenate([q, v_scale * rng.standard_normal(robot.nv)])
