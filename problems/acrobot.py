@@ -9,7 +9,7 @@ from problems.spec import ProblemSpec
 from problems.terms import ConfigurationTarget, ControlEffort, JointVelocity
 
 
-def build(T: float = 2.0, control_weight: float = 1.0, tolerance: float = 1e-6, seed: int = 0) -> ProblemSpec:
+def build(T: float = 1.0, control_weight: float = 1.0, tolerance: float = 1e-6, seed: int = 0) -> ProblemSpec:
     """``seed`` is accepted for sweep uniformity; the task has no random data."""
     robot = Robot("double_pendulum", actuated=[1])
     return ProblemSpec(
