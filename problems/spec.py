@@ -70,7 +70,7 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
     x, y, u = ca.SX.sym("x", nx), ca.SX.sym("y", nx), ca.SX.sym("u", nu)
     q, v = x[:nq], x[nq:nq + nv]
 
-    run_params, term_params = [], []  # (term, slice into the parameter vector)
+    term_params = []  # numeric terminal targets, in parameter order
     run_cost, run_cons, run_labels = 0, [], []
     fin_cost, fin_cons, fin_labels = 0, [], []
     p_run, p_fin = [], []  # symbolic parameter pieces
@@ -78,7 +78,8 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
     for term in spec.terms:
         stages = spec.stages_of(term, dt)
         hard = term.hard and not hard_as_penalty
-        weight = penalty_weight if (term.hard and hard_as_penalty) else term.weight
+        # a soft term costs w/2‖r‖²; a hard term as a penalty costs w_g‖r‖² (eq. 32, no ½)
+        coef = penalty_weight if (term.hard and hard_as_penalty) else 0.5 * term.weight
         running = [k for k in stages if k < N]
         terminal = N in stages
         target = np.asarray(term.target, float).ravel()
@@ -90,7 +91,7 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
                 run_labels += [term.name] * r.numel()
             else:
                 scale = dt if term.integral else 1.0
-                run_cost = run_cost + flag * (0.5 * weight * scale) * ca.sumsqr(r)
+                run_cost = run_cost + flag * (coef * scale) * ca.sumsqr(r)
             offset = sum(int(pp.numel()) for pp in p_run)
             p_run += [flag, tgt]
             stage_values.append((running, offset, np.concatenate([[1.0], target])))
@@ -103,7 +104,7 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
                 fin_cons.append(r)
                 fin_labels += [term.name] * r.numel()
             else:
-                fin_cost = fin_cost + 0.5 * weight * ca.sumsqr(r)
+                fin_cost = fin_cost + coef * ca.sumsqr(r)
             p_fin.append(tgt)
             term_params.append(target)
     p = ca.vertcat(*p_run) if p_run else ca.SX.sym("p", 0)
