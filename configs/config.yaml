@@ -10,3 +10,5 @@ dt: 0.05          # integration time step [s]; the problem's horizon T must be a
 seed: 0           # instance seed (waypoints of ur5_waypoints); an integer
 verbose: true     # one progress line every `print_every` iterations
 print_every: 10
+force: false      # recompute even when results/records/<key>.json holds a (non-error) record
+records_dir: ${hydra:runtime.cwd}/results/records   # the records cache, one <key>.json (+ .npz) per run

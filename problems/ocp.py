@@ -92,100 +92,108 @@ class OCP:
         return int(self.terminal_constraint.size1_out(0))
 
     @cached_property
-    def _functions(self) -> "_BatchedFunctions":
-        return _BatchedFunctions(self)
+    def _values(self) -> "_BatchedValues":
+        return _BatchedValues(self)
+
+    @cached_property
+    def _derivatives(self) -> "_BatchedDerivatives":
+        return _BatchedDerivatives(self)
 
     def values(self, xs: np.ndarray, us: np.ndarray) -> StageValues:
         """Costs and constraint residuals along ``(xs, us)`` (one batched call)."""
-        return self._functions.values(xs, us)
+        return self._values(xs, us)
 
     def derivatives(self, xs: np.ndarray, us: np.ndarray, lams: np.ndarray, lamT: np.ndarray,
                     exact_hessian: bool = True) -> StageDerivatives:
-        """All stage derivatives of one iteration (one batched call per kind)."""
-        return self._functions.derivatives(xs, us, lams, lamT, exact_hessian)
+        """All stage derivatives of one iteration (one batched call per kind); built on first use."""
+        return self._derivatives(xs, us, lams, lamT, exact_hessian)
 
     def rows(self, label: str) -> np.ndarray:
         """Indices of the stage-constraint rows carrying ``label``."""
         return np.array([i for i, lab in enumerate(self.constraint_labels) if lab == label], int)
 
 
-class _BatchedFunctions:
-    """Builds (and optionally compiles) the single-stage evaluation functions once."""
+def _symbols(ocp: OCP) -> dict:
+    sp = ocp.space
+    return dict(x=ca.SX.sym("x", sp.nx), y=ca.SX.sym("y", sp.nx), u=ca.SX.sym("u", ocp.nu),
+                p=ca.SX.sym("p", ocp.stage_params.shape[1]), pT=ca.SX.sym("pT", len(ocp.terminal_params)),
+                lam=ca.SX.sym("lam", ocp.nc), lamT=ca.SX.sym("lamT", ocp.nT))
+
+
+def _maybe_compiled(ocp: OCP, fn: ca.Function) -> ca.Function:
+    return compiled(fn, ocp.cache_dir) if ocp.compile else fn
+
+
+class _BatchedValues:
+    """Zeroth-order evaluation of all stages: one mapped call."""
+
+    def __init__(self, ocp: OCP):
+        s = _symbols(ocp)
+        x, y, u, p, pT = s["x"], s["y"], s["u"], s["p"], s["pT"]
+        stage = ca.Function("stage_val", [x, u, y, p],
+                            [ca.densify(ca.vertcat(ocp.stage_cost(x, u, p), ocp.stage_constraint(x, u, y, p)))])
+        term = ca.Function("term_val", [x, pT],
+                           [ca.densify(ca.vertcat(ocp.terminal_cost(x, pT), ocp.terminal_constraint(x, pT)))])
+        self.stage = _maybe_compiled(ocp, stage).map(ocp.N)
+        self.term = _maybe_compiled(ocp, term)
+        self.P, self.pT = ocp.stage_params.T.copy(), ocp.terminal_params
+
+    def __call__(self, xs, us) -> StageValues:
+        xs, us = np.asarray(xs, float), np.asarray(us, float)
+        out = np.asarray(self.stage(xs[:-1].T, us.T, xs[1:].T, self.P)).T
+        outT = np.asarray(self.term(xs[-1], self.pT)).ravel()
+        return StageValues(costs=out[:, 0].copy(), c=out[:, 1:].copy(), terminal_cost=float(outT[0]), cT=outT[1:].copy())
+
+
+class _BatchedDerivatives:
+    """First and second derivatives of all stages in tangent coordinates: one mapped call."""
 
     def __init__(self, ocp: OCP):
         self.ocp = ocp
         sp = ocp.space
-        nx, ndx, nu = sp.nx, sp.ndx, ocp.nu
-        nc, nT = ocp.nc, ocp.nT
-        npar = ocp.stage_params.shape[1]
-        npT = len(ocp.terminal_params)
-        x, y = ca.SX.sym("x", nx), ca.SX.sym("y", nx)
-        u, p = ca.SX.sym("u", nu), ca.SX.sym("p", npar)
-        lam, pT, lamT = ca.SX.sym("lam", nc), ca.SX.sym("pT", npT), ca.SX.sym("lamT", nT)
+        ndx, nu = sp.ndx, ocp.nu
+        self.dims = (sp.nx, ndx, nu, ocp.nc, ocp.nT)
+        s = _symbols(ocp)
+        x, y, u, p, pT, lam, lamT = (s[k] for k in ("x", "y", "u", "p", "pT", "lam", "lamT"))
         dx, du, dy = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu), ca.SX.sym("dy", ndx)
-        self.dims = (nx, ndx, nu, nc, nT)
-
-        # zeroth order
-        l0 = ocp.stage_cost(x, u, p)
-        c0 = ocp.stage_constraint(x, u, y, p)
-        stage_val = ca.Function("stage_val", [x, u, y, p], [ca.densify(ca.vertcat(l0, c0))])
-        term_val = ca.Function("term_val", [x, pT], [ca.densify(ca.vertcat(ocp.terminal_cost(x, pT),
-                                                                            ocp.terminal_constraint(x, pT)))])
-        # derivatives in tangent coordinates
         z = ca.vertcat(dx, du, dy)
-        zero = ca.DM.zeros(z.shape)
         xe, ue, ye = sp.integrate_sym(x, dx), u + du, sp.integrate_sym(y, dy)
         le = ocp.stage_cost(xe, ue, p)
         ce = ocp.stage_constraint(xe, ue, ye, p)
-        Jc = ca.jacobian(ce, z)
-        gl = ca.gradient(le, z)
-        blobs = {}
-        for exact in (True, False):
-            lag = le + ca.dot(lam, ce) if exact else le
-            Hz = ca.hessian(lag, z)[0]
-            out = ca.vertcat(le, gl[:ndx + nu], ce, ca.vec(Jc.T), ca.vec(Hz))
-            out = ca.substitute(out, z, zero)
-            blobs[exact] = ca.Function(f"stage_der_{'exact' if exact else 'gn'}", [x, u, y, p, lam], [ca.densify(out)])
-        # terminal
+        Jc, gl = ca.jacobian(ce, z), ca.gradient(le, z)
         xT = sp.integrate_sym(x, dx)
         hT, cTe = ocp.terminal_cost(xT, pT), ocp.terminal_constraint(xT, pT)
-        termblobs = {}
+        self.stage, self.term = {}, {}
         for exact in (True, False):
-            lagT = hT + ca.dot(lamT, cTe) if exact else hT
-            outT = ca.vertcat(hT, ca.gradient(hT, dx), cTe, ca.vec(ca.jacobian(cTe, dx).T), ca.vec(ca.hessian(lagT, dx)[0]))
+            tag = "exact" if exact else "gn"
+            Hz = ca.hessian(le + ca.dot(lam, ce) if exact else le, z)[0]
+            out = ca.substitute(ca.vertcat(le, gl[:ndx + nu], ce, ca.vec(Jc.T), ca.vec(Hz)), z, ca.DM.zeros(z.shape))
+            self.stage[exact] = (ca.Function(f"stage_der_{tag}", [x, u, y, p, lam], [ca.densify(out)]), ocp.N)
+            HT = ca.hessian(hT + ca.dot(lamT, cTe) if exact else hT, dx)[0]
+            outT = ca.vertcat(hT, ca.gradient(hT, dx), cTe, ca.vec(ca.jacobian(cTe, dx).T), ca.vec(HT))
             outT = ca.substitute(outT, dx, ca.DM.zeros(ndx))
-            termblobs[exact] = ca.Function(f"term_der_{'exact' if exact else 'gn'}", [x, pT, lamT], [ca.densify(outT)])
-        if ocp.compile:
-            build = lambda f: compiled(f, ocp.cache_dir)  # noqa: E731
-            stage_val, term_val = build(stage_val), build(term_val)
-            blobs = {k: build(f) for k, f in blobs.items()}
-            termblobs = {k: build(f) for k, f in termblobs.items()}
-        N = ocp.N
-        self.stage_val = stage_val.map(N)
-        self.term_val = term_val
-        self.stage_der = {k: f.map(N) for k, f in blobs.items()}
-        self.term_der = termblobs
-        self.P = ocp.stage_params.T.copy()
-        self.pT = ocp.terminal_params
+            self.term[exact] = ca.Function(f"term_der_{tag}", [x, pT, lamT], [ca.densify(outT)])
+        self._ready: dict[bool, tuple] = {}
+        self.P, self.pT = ocp.stage_params.T.copy(), ocp.terminal_params
 
-    def values(self, xs, us) -> StageValues:
-        xs, us = np.asarray(xs, float), np.asarray(us, float)
-        out = np.asarray(self.stage_val(xs[:-1].T, us.T, xs[1:].T, self.P)).T
-        outT = np.asarray(self.term_val(xs[-1], self.pT)).ravel()
-        return StageValues(costs=out[:, 0].copy(), c=out[:, 1:].copy(), terminal_cost=float(outT[0]), cT=outT[1:].copy())
+    def _functions(self, exact: bool):
+        # compile only the variant (exact / Gauss–Newton) that is actually used
+        if exact not in self._ready:
+            fn, N = self.stage[exact]
+            self._ready[exact] = (_maybe_compiled(self.ocp, fn).map(N), _maybe_compiled(self.ocp, self.term[exact]))
+        return self._ready[exact]
 
-    def derivatives(self, xs, us, lams, lamT, exact_hessian) -> StageDerivatives:
+    def __call__(self, xs, us, lams, lamT, exact_hessian) -> StageDerivatives:
         nx, ndx, nu, nc, nT = self.dims
         N = self.ocp.N
+        stage, term = self._functions(bool(exact_hessian))
         xs, us = np.asarray(xs, float), np.asarray(us, float)
-        blob = np.asarray(self.stage_der[bool(exact_hessian)](xs[:-1].T, us.T, xs[1:].T, self.P,
-                                                               np.asarray(lams, float).T)).T
+        blob = np.asarray(stage(xs[:-1].T, us.T, xs[1:].T, self.P, np.asarray(lams, float).T)).T
         nz = 2 * ndx + nu
         sizes = [1, ndx, nu, nc, nc * nz, nz * nz]
-        parts = np.split(blob, np.cumsum(sizes)[:-1], axis=1)
-        l, lx, lu, c, J, H = parts
+        l, lx, lu, c, J, H = np.split(blob, np.cumsum(sizes)[:-1], axis=1)
         J = J.reshape(N, nc, nz)
-        tb = np.asarray(self.term_der[bool(exact_hessian)](xs[-1], self.pT, np.asarray(lamT, float))).ravel()
+        tb = np.asarray(term(xs[-1], self.pT, np.asarray(lamT, float))).ravel()
         tsizes = [1, ndx, nT, nT * ndx, ndx * ndx]
         hT, hx, cT, CT, hxx = np.split(tb, np.cumsum(tsizes)[:-1])
         return StageDerivatives(

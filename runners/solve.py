@@ -1,0 +1,250 @@
+"""Solve one configuration and write its record.
+
+    python -m runners.solve problem=ur5_waypoints integrator=euler solver=iddp dt=0.05 seed=3
+    python -m runners.solve -m problem=ur5_waypoints seed=0,1 dt=0.05,0.1     # a sweep
+
+Steps: validate the configuration (exit 2 with a message naming the bad key),
+build problem / integrator / solver from their ``_target_``, look the record up
+in the cache (``records_dir/<key>.json``; reused unless its status is ``error``
+or ``force=true``), time the solve call alone, score the returned trajectory
+with `runners.metrics.evaluate`, and write ``record.json`` (+ ``trajectory.npz``)
+atomically into the Hydra run directory and the records cache. A solver that
+raises still produces a record (``status: error``) and the process exits 0, so
+a sweep goes on.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+import time
+import traceback
+from numbers import Real
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from runners import records
+from runners.metrics import evaluate
+
+#: top-level keys that change how a run is executed or reported, not what is computed
+_RUNTIME_KEYS = {"problem", "integrator", "solver", "dt", "seed", "force", "records_dir", "verbose", "print_every"}
+
+
+class ConfigError(Exception):
+    """Bad user input: reported on stderr, exit status 2."""
+
+
+# -- validation -----------------------------------------------------------------------------------
+
+def _is_number(x) -> bool:
+    return isinstance(x, Real) and not isinstance(x, bool)
+
+
+def _validate_scalars(cfg: DictConfig) -> tuple[float, int]:
+    dt, seed = cfg.get("dt"), cfg.get("seed")
+    if not _is_number(dt) or not math.isfinite(dt) or dt <= 0:
+        raise ConfigError(f"dt must be a number > 0 (the integration time step in seconds), got {dt!r}")
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise ConfigError(f"seed must be an integer (e.g. seed=3), got {seed!r} ({type(seed).__name__})")
+    pe = cfg.get("print_every")
+    if not isinstance(pe, int) or isinstance(pe, bool) or pe < 1:
+        raise ConfigError(f"print_every must be an integer >= 1, got {pe!r}")
+    for key in ("verbose", "force"):
+        if not isinstance(cfg.get(key), bool):
+            raise ConfigError(f"{key} must be true or false, got {cfg.get(key)!r}")
+    return float(dt), int(seed)
+
+
+def _check_horizon(T, dt: float) -> int:
+    from problems.spec import horizon_steps
+
+    try:
+        return horizon_steps(float(T), dt)
+    except ValueError:
+        examples = ", ".join(f"{T / n:g}" for n in (10, 20, 50, 100))
+        raise ConfigError(f"dt={dt:g} does not divide the problem horizon problem.T={float(T):g} "
+                          f"(T/dt = {float(T) / dt:.6g} must be a whole number); allowed: dt = T/n, e.g. {examples}") from None
+
+
+def _check_grid(spec, dt: float) -> None:
+    """Every timed term (waypoints…) must fall on the grid of ``dt``."""
+    for term in spec.terms:
+        try:
+            spec.stages_of(term, dt)
+        except ValueError as e:
+            raise ConfigError(f"dt={dt:g}: {e} (see the problem's *_times keys)") from None
+
+
+def _build(group: str, cfg: DictConfig, choice: str, **kwargs):
+    """Instantiate one plug-in. A bad option (ValueError/TypeError/KeyError from the constructor)
+    or a ``_target_`` that cannot be located is a ConfigError; anything else (a missing optional
+    library, a failed instance generation) propagates and becomes an error record."""
+    try:
+        return instantiate(cfg[group], **kwargs)
+    except InstantiationException as e:
+        cause = e.__cause__
+        if cause is None or isinstance(cause, (ValueError, TypeError, KeyError)) or "Error locating target" in str(e):
+            raise ConfigError(f"invalid {group} configuration ({group}={choice}): {e}") from None
+        raise
+
+
+# -- helpers ------------------------------------------------------------------------------------
+
+def _f(x, fmt=".3e") -> str:
+    return "nan" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def _extra_overrides(task_overrides) -> dict[str, str]:
+    """User overrides other than the axes (``solver.max_iter=3`` …), for the run name."""
+    out = {}
+    for ov in task_overrides:
+        key, _, value = ov.lstrip("+~").partition("=")
+        if key.startswith("hydra.") or key in _RUNTIME_KEYS:
+            continue
+        out[key] = value
+    return out
+
+
+def _trace_entry(entry: dict) -> dict:
+    e = dict(entry)
+    for k in records.TRACE_KEYS:
+        e.setdefault(k, None)
+    return records.to_jsonable(e)
+
+
+def _error_message(exc: BaseException, lines: int = 15) -> str:
+    tb = traceback.format_exception(type(exc), exc, exc.__traceback__)
+    tail = "".join(tb).rstrip().splitlines()[-lines:]
+    return f"{type(exc).__name__}: {exc}\n" + "\n".join(tail)
+
+
+def _summary(rec: dict, cached: bool = False) -> str:
+    return (f"[{'cached' if cached else 'done'}] {rec['run_name']}: status={rec['status']} success={rec['success']} "
+            f"iters={rec['iterations']} cost={_f(rec['cost'])} max_cv={_f(rec['max_constraint_violation'], '.2e')} "
+            f"dyn={_f(rec['max_dynamics_defect'], '.2e')} wall={_f(rec['wall_time_s'], '.3f')}s")
+
+
+# -- the run --------------------------------------------------------------------------------------
+
+def run(cfg: DictConfig) -> dict:
+    """Validate, solve (or reuse the cached record), write the record; return it."""
+    hc = HydraConfig.get()
+    dt, seed = _validate_scalars(cfg)
+    choices = {g: str(hc.runtime.choices.get(g)) for g in ("problem", "integrator", "solver")}
+    N = _check_horizon(cfg.problem.T, dt) if "T" in cfg.problem else None  # before building the robot
+    options = {g: OmegaConf.to_container(cfg[g], resolve=True) for g in ("problem", "integrator", "solver")}
+    name = records.run_name(choices["problem"], choices["integrator"], choices["solver"], dt, seed,
+                            _extra_overrides(hc.overrides.task))
+    run_dir = Path(hc.runtime.output_dir)
+    cache_dir = Path(str(cfg.records_dir))
+    rec = {"run_name": name, "constraint_errors": {}, "cost": None, "max_constraint_violation": None,
+           "max_dynamics_defect": None, "initial_state_defect": None, "energy_residual": None,
+           "final_joint_speed": None, "wall_time_s": None, "time_per_iter_s": None, "trace": [], "iterations": 0}
+
+    def config() -> dict:
+        return {**choices, "dt": dt, "seed": seed, "N": N, "options": options}
+
+    try:
+        spec = _build("problem", cfg, choices["problem"], seed=seed)
+        N = _check_horizon(spec.T, dt)
+        _check_grid(spec, dt)
+        integrator = _build("integrator", cfg, choices["integrator"])
+        solver = _build("solver", cfg, choices["solver"])
+        try:
+            solver.check_integrator(integrator)
+        except ValueError as e:
+            raise ConfigError(f"solver={choices['solver']} with integrator={choices['integrator']}: {e}") from None
+    except ConfigError:
+        raise
+    except Exception as exc:  # noqa: BLE001 — e.g. a solver library missing: record it, keep the sweep going
+        rec.update(key=records.record_key(config()), config=config(), status="error", success=False,
+                   solver_converged=False, message="building the run failed: " + _error_message(exc))
+        return _finish(rec, None, cache_dir, run_dir)
+
+    rec.update(config=config(), key=records.record_key(config()))
+    cached_json, cached_npz = cache_dir / f"{rec['key']}.json", cache_dir / f"{rec['key']}.npz"
+    if cached_json.exists() and not cfg.force:
+        try:
+            cached = records.read_record(cached_json)
+        except records.RecordError as e:
+            print(f"[warning] ignoring invalid cached record: {e}", file=sys.stderr)
+            cached = None
+        if cached is not None and cached["status"] != "error":
+            print(f"cached: {cached_json}")
+            run_dir.mkdir(parents=True, exist_ok=True)
+            if cached_npz.exists():
+                shutil.copyfile(cached_npz, run_dir / "trajectory.npz")
+            records.write_record(run_dir / "record.json", cached)
+            print(_summary(cached, cached=True))
+            return cached
+
+    verbose, every = bool(cfg.verbose), int(cfg.print_every)
+    partial: list[dict] = []
+
+    def progress(entry: dict) -> None:
+        partial.append(entry)
+        it = entry.get("iter", len(partial) - 1)
+        if verbose and it % every == 0:
+            print(f"[{choices['solver']}] it={it:4d} cost={_f(entry.get('cost'))} "
+                  f"primal={_f(entry.get('primal_residual'), '.2e')} dual={_f(entry.get('dual_residual'), '.2e')} "
+                  f"mu={_f(entry.get('mu'), '.1e')} alpha={_f(entry.get('alpha'), '.3g')}", flush=True)
+
+    result = None
+    t0 = time.perf_counter()
+    try:
+        result = solver.solve_problem(spec, integrator, dt, callback=progress)
+        wall = time.perf_counter() - t0
+    except Exception as exc:  # noqa: BLE001 — a crashed solve is a record, not a dead sweep
+        wall = time.perf_counter() - t0
+        rec.update(status="error", success=False, solver_converged=False, iterations=len(partial),
+                   trace=[_trace_entry(e) for e in partial], message=_error_message(exc))
+    if result is not None:
+        rec.update(status=result.status, solver_converged=result.solver_converged, iterations=int(result.iterations),
+                   trace=[_trace_entry(e) for e in result.trace], message=str(result.message or ""))
+        try:
+            metrics = evaluate(spec, integrator, dt, result)
+            metrics.pop("N", None)
+            rec.update(metrics)
+        except Exception as exc:  # noqa: BLE001 — a malformed result is recorded too
+            rec.update(status="error", success=False,
+                       message=f"evaluation of the returned trajectory failed (solver status {result.status!r}): "
+                               + _error_message(exc))
+    rec["wall_time_s"] = wall
+    rec["time_per_iter_s"] = wall / max(int(rec["iterations"]), 1)
+    return _finish(rec, result, cache_dir, run_dir)
+
+
+def _finish(rec: dict, result, cache_dir: Path, run_dir: Path) -> dict:
+    """Write the trajectory (if any) and the record into the cache and the run directory."""
+    rec["provenance"] = records.provenance()
+    cached_json, cached_npz = cache_dir / f"{rec['key']}.json", cache_dir / f"{rec['key']}.npz"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if result is not None:
+        records.write_trajectory(cached_npz, result.xs, result.us)
+        shutil.copyfile(cached_npz, run_dir / "trajectory.npz")
+    elif cached_npz.exists():
+        cached_npz.unlink()  # no stale trajectory beside an error record
+    records.write_record(cached_json, rec)
+    records.write_record(run_dir / "record.json", rec)
+    if rec["status"] == "error":
+        print(f"[error] {rec['run_name']}: {rec['message'].splitlines()[0]}", file=sys.stderr)
+    print(_summary(rec))
+    return records.to_jsonable(rec)
+
+
+@hydra.main(config_path="../configs", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    try:
+        run(cfg)
+    except ConfigError as e:
+        print(f"config error: {e}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()

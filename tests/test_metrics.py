@@ -1,0 +1,224 @@
+"""The harness metrics (runners/metrics.py) on trajectories whose values are known."""
+from types import SimpleNamespace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from integrators.euler import SemiImplicitEuler
+from problems.robot import Robot
+from problems.spec import ProblemSpec
+from problems.terms import ConfigurationTarget, ControlEffort, JointVelocity
+from runners.metrics import energy_residual, evaluate
+from solvers.result import Result
+
+G = 9.81
+
+
+# -- energy residual -----------------------------------------------------------------------------
+
+def _point_pendulum(m=1.3, length=0.7):
+    """A point mass on a massless rod, *continuous* revolute joint about y (q = (cos θ, sin θ))."""
+    model = pin.Model()
+    j = model.addJoint(0, pin.JointModelRUBY(), pin.SE3.Identity(), "hinge")
+    model.appendBodyToJoint(j, pin.Inertia(m, np.array([0.0, 0.0, -length]), np.zeros((3, 3))), pin.SE3.Identity())
+    model.gravity.linear = np.array([0.0, 0.0, -G])
+    data = model.createData()
+
+    def energy(q, v):
+        return float(pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q))
+
+    robot = SimpleNamespace(model=model, nq=model.nq, nv=model.nv, B=np.array([[1.0]]), mechanical_energy=energy)
+    return robot, m, length
+
+
+def test_point_pendulum_energy_residual_matches_closed_form():
+    """Closed form E = ½ m l² θ̇² − m g l cos θ, W_k = u_k (θ_{k+1} − θ_k): independent of Pinocchio,
+    and on a continuous joint so that a plain q_{k+1} − q_k (of the (cos, sin) pair) would be wrong."""
+    robot, m, length = _point_pendulum()
+    rng = np.random.default_rng(3)
+    N = 12
+    theta = np.cumsum(rng.uniform(-0.4, 0.4, N + 1)) + 2.5  # crosses ±π: wrap-around on the manifold
+    theta_dot = rng.uniform(-2.0, 2.0, N + 1)
+    u = rng.uniform(-3.0, 3.0, N)
+    xs = np.column_stack([np.cos(theta), np.sin(theta), theta_dot])
+    E = 0.5 * m * length ** 2 * theta_dot ** 2 - m * G * length * np.cos(theta)
+    expected = np.sum(np.abs(np.diff(E) - u * np.diff(theta)))
+    got = energy_residual(robot, xs, u[:, None])
+    assert expected > 1.0  # a non-trivial value
+    assert got == pytest.approx(expected, rel=1e-12)
+
+
+def test_energy_residual_zero_for_energy_conserving_motion():
+    """Free pendulum, exact trajectory sampled: E constant, u = 0 → the residual is round-off only;
+    and an exact work balance (E_{k+1} − E_k = u_k Δθ_k) also gives zero."""
+    robot, m, length = _point_pendulum()
+    # exact conservation: same energy level, velocity sign flips are allowed by |θ̇| from E
+    theta = np.linspace(-0.8, 0.8, 9)
+    E0 = -m * G * length * np.cos(1.0)  # turning point at θ = 1 rad
+    theta_dot = np.sqrt(2 * (E0 + m * G * length * np.cos(theta)) / (m * length ** 2))
+    xs = np.column_stack([np.cos(theta), np.sin(theta), theta_dot])
+    assert energy_residual(robot, xs, np.zeros((8, 1))) < 1e-12
+    # driven: choose u_k so that the work equals the energy change
+    rng = np.random.default_rng(0)
+    theta_dot = rng.uniform(0.5, 2.0, 9)
+    E = 0.5 * m * length ** 2 * theta_dot ** 2 - m * G * length * np.cos(theta)
+    u = np.diff(E) / np.diff(theta)
+    xs = np.column_stack([np.cos(theta), np.sin(theta), theta_dot])
+    assert energy_residual(robot, xs, u[:, None]) < 1e-12
+    # and one torque off by 0.1 on a step of Δθ = 0.2 rad gives exactly 0.02
+    u[3] += 0.1
+    assert energy_residual(robot, xs, u[:, None]) == pytest.approx(0.1 * 0.2, rel=1e-9)
+
+
+def test_energy_residual_uses_the_actuation_matrix():
+    """Acrobot (only the elbow actuated): a shoulder displacement does no work whatever u is."""
+    robot = Robot("double_pendulum", actuated=[1])
+    q0, q1 = np.array([0.3, -0.2]), np.array([0.5, -0.2])  # only the shoulder moves
+    xs = np.array([np.r_[q0, 0.0, 0.0], np.r_[q1, 0.0, 0.0]])
+    dE = robot.mechanical_energy(q1, np.zeros(2)) - robot.mechanical_energy(q0, np.zeros(2))
+    assert abs(dE) > 1e-2
+    for u in (0.0, 5.0):
+        assert energy_residual(robot, xs, np.array([[u]])) == pytest.approx(abs(dE), rel=1e-12)
+    q2 = np.array([0.3, 0.1])  # only the elbow moves: W = u Δq_2
+    xs = np.array([np.r_[q0, 0.0, 0.0], np.r_[q2, 0.0, 0.0]])
+    dE = robot.mechanical_energy(q2, np.zeros(2)) - robot.mechanical_energy(q0, np.zeros(2))
+    assert energy_residual(robot, xs, np.array([[2.0]])) == pytest.approx(abs(dE - 2.0 * 0.3), rel=1e-12)
+
+
+# -- evaluate ------------------------------------------------------------------------------------
+
+DT, T = 0.02, 0.2  # the light double pendulum needs a small Euler step
+N = 10
+
+
+def _rollout(robot, spec, us):
+    step = SemiImplicitEuler().step(robot, spec, DT)
+    xs = [spec.x0]
+    for u in us:
+        xs.append(np.asarray(step(xs[-1], u)).ravel())
+    return np.array(xs)
+
+
+@pytest.fixture(scope="module")
+def acrobot_case():
+    """A dynamically exact Euler rollout, with hard targets placed on it (so it is feasible)."""
+    robot = Robot("double_pendulum", actuated=[1])
+    rng = np.random.default_rng(1)
+    us = rng.uniform(-0.1, 0.1, (N, 1))
+    spec0 = ProblemSpec(name="t", robot=robot, T=T, q0=np.array([np.pi - 0.3, 0.2]), v0=np.array([0.5, -0.1]),
+                        terms=[])
+    xs = _rollout(robot, spec0, us)
+    return robot, spec0, xs, us
+
+
+def _spec(case, q_offset=0.0, v_offset=0.0, tolerance=1e-6):
+    robot, spec0, xs, us = case
+    nq = robot.nq
+    return ProblemSpec(
+        name="t", robot=robot, T=T, q0=spec0.q0, v0=spec0.v0, tolerance=tolerance,
+        terms=[
+            ControlEffort("effort", weight=2.0),
+            JointVelocity("damping", weight=0.5),  # a soft running term
+            JointVelocity("mid_speed", times=[0.1], hard=True, target=xs[5, nq:] + v_offset),  # path
+            ConfigurationTarget("final", times=[T], hard=True, target=xs[N, :nq] + q_offset),  # terminal
+        ],
+    )
+
+
+def _result(xs, us, status="converged"):
+    return Result(status=status, xs=xs, us=us, iterations=3)
+
+
+def test_evaluate_feasible_trajectory(acrobot_case):
+    robot, _, xs, us = acrobot_case
+    m = evaluate(_spec(acrobot_case), SemiImplicitEuler(), DT, _result(xs, us))
+    assert m["success"] is True
+    assert set(m["constraint_errors"]) == {"mid_speed", "final"}
+    assert m["max_constraint_violation"] < 1e-12
+    assert m["max_dynamics_defect"] < 1e-12
+    assert m["initial_state_defect"] == 0.0
+    vs = xs[:, 2:]
+    # task cost: the soft terms only, ½ w ‖r‖² Δt, the hard terms add nothing
+    expected_cost = 0.5 * 2.0 * DT * np.sum(us ** 2) + 0.5 * 0.5 * DT * np.sum(vs[:-1] ** 2)
+    assert m["cost"] == pytest.approx(expected_cost, rel=1e-12)
+    assert m["final_joint_speed"] == pytest.approx(np.max(np.abs(vs[-1])), rel=1e-15)
+    assert m["N"] == N
+    # energy residual: the formula evaluated directly (acrobot: B = [0, 1]ᵀ, Euclidean q)
+    E = np.array([robot.mechanical_energy(x[:2], x[2:]) for x in xs])
+    W = us[:, 0] * np.diff(xs[:, 1])
+    assert m["energy_residual"] == pytest.approx(np.sum(np.abs(np.diff(E) - W)), rel=1e-12)
+    assert m["energy_residual"] > 1e-3  # Euler does not conserve energy
+
+
+@pytest.mark.parametrize("which", ["final", "mid_speed"])
+def test_constraint_violated_by_1e_3_is_not_a_success(acrobot_case, which):
+    _, _, xs, us = acrobot_case
+    off = {"q_offset": 1e-3} if which == "final" else {"v_offset": np.array([0.0, -1e-3])}
+    m = evaluate(_spec(acrobot_case, **off), SemiImplicitEuler(), DT, _result(xs, us))
+    assert m["constraint_errors"][which] == pytest.approx(1e-3, rel=1e-6)
+    other = ({"mid_speed", "final"} - {which}).pop()
+    assert m["constraint_errors"][other] < 1e-12
+    assert m["max_constraint_violation"] == pytest.approx(1e-3, rel=1e-6)
+    assert m["success"] is False
+    # the same error passes with a looser named tolerance
+    assert evaluate(_spec(acrobot_case, tolerance=2e-3, **off), SemiImplicitEuler(), DT, _result(xs, us))["success"]
+
+
+def test_dynamics_defect_and_initial_state(acrobot_case):
+    _, _, xs, us = acrobot_case
+    spec = _spec(acrobot_case)
+    bad = xs.copy()
+    bad[4, 3] += 1e-3  # elbow velocity at stage 4 off the rollout
+    m = evaluate(spec, SemiImplicitEuler(), DT, _result(bad, us))
+    assert m["max_dynamics_defect"] >= 1e-3 * (1 - 1e-9)
+    assert m["max_dynamics_defect"] < 1e-2
+    assert m["success"] is False
+    shifted = xs.copy()
+    shifted[0, 0] += 1e-3  # does not start at x̄_0
+    m = evaluate(spec, SemiImplicitEuler(), DT, _result(shifted, us))
+    assert m["initial_state_defect"] == pytest.approx(1e-3, rel=1e-9)
+    assert m["success"] is False
+
+
+def test_solver_flag_is_required(acrobot_case):
+    _, _, xs, us = acrobot_case
+    m = evaluate(_spec(acrobot_case), SemiImplicitEuler(), DT, _result(xs, us, status="max_iter"))
+    assert m["max_constraint_violation"] < 1e-12 and m["success"] is False
+
+
+def test_non_finite_trajectory(acrobot_case):
+    _, _, xs, us = acrobot_case
+    bad = xs.copy()
+    bad[6, 2] = np.nan
+    m = evaluate(_spec(acrobot_case), SemiImplicitEuler(), DT, _result(bad, us))
+    assert m["success"] is False
+    assert np.isnan(m["energy_residual"]) and np.isnan(m["max_dynamics_defect"])
+
+
+def test_wrong_shape_is_rejected(acrobot_case):
+    _, _, xs, us = acrobot_case
+    with pytest.raises(ValueError, match="do not match"):
+        evaluate(_spec(acrobot_case), SemiImplicitEuler(), DT, _result(xs[:-1], us))
+
+
+def test_ur5_at_rest_with_gravity_compensation():
+    """At rest with u = g(q): ΔE = 0, W = 0 and the Euler dynamics hold; the waypoints are not met."""
+    from problems.ur5_waypoints import build
+
+    spec = build(seed=0)
+    robot = spec.robot
+    n = round(spec.T / DT)
+    xs = np.tile(spec.x0, (n + 1, 1))
+    us = np.tile(robot.gravity_compensation(spec.q0), (n, 1))
+    m = evaluate(spec, SemiImplicitEuler(), DT, _result(xs, us))
+    assert m["energy_residual"] < 1e-12
+    assert m["max_dynamics_defect"] < 1e-10
+    assert m["final_joint_speed"] == 0.0
+    assert m["cost"] < 1e-20  # gravity-compensated effort and velocity cost are both zero
+    assert set(m["constraint_errors"]) == {"waypoint_0", "waypoint_1", "terminal_position", "terminal_rest"}
+    assert m["constraint_errors"]["terminal_rest"] == 0.0
+    p = robot.frame_position(spec.q0, "tool0")
+    wp = np.array(spec.info["waypoints"])
+    assert m["constraint_errors"]["waypoint_0"] == pytest.approx(np.max(np.abs(p - wp[0])), rel=1e-9)
+    assert m["max_constraint_violation"] > 1e-2 and m["success"] is False
