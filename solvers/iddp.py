@@ -48,6 +48,7 @@ class IDDPOptions:
     ls_beta: float = 0.5  #: backtracking contraction factor
     alpha_min: float = 1e-6  #: smallest step tried before the line search is declared failed
     exact_hessian: bool = True  #: λ·F'' terms in Q (eq. 9); False = Gauss–Newton
+    backend: str = "numba"  #: backward pass / rollout: "numba" (compiled loops) or "numpy" (reference)
     hessian_multipliers: str = "current"  #: λ in λ·F'': "current" (eq. 9) or "estimate" (λᵏ + μc)
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
@@ -132,6 +133,29 @@ def backward_pass(d: StageDerivatives, lams: np.ndarray, lam_k: np.ndarray, lamT
     return BackwardPassResult(k, K, a, A, xi, Xi, xiT, XiT)
 
 
+def backward_pass_compiled(d: StageDerivatives, lams, lam_k, lamT, lamT_k, mu, rho) -> BackwardPassResult | None:
+    """`backward_pass` through the numba kernel (solvers/iddp_kernels.py)."""
+    from solvers.iddp_kernels import backward_pass_kernel
+
+    N, nc, ndx = d.Cx.shape
+    nu, nT = d.Cu.shape[2], d.CT.shape[0]
+    bp = BackwardPassResult(np.empty((N, nu)), np.empty((N, nu, ndx)), np.empty((N, ndx)), np.empty((N, ndx, ndx)),
+                            np.empty((N, nc)), np.empty((N, nc, ndx)), np.empty(nT), np.empty((nT, ndx)))
+    ok = backward_pass_kernel(d.H, d.lx, d.lu, d.c, d.Cx, d.Cu, d.Cy, d.hx, d.hxx, d.cT, d.CT, lams, lam_k, lamT,
+                              lamT_k, float(mu), float(rho), bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT)
+    return bp if ok else None
+
+
+def linear_rollout_compiled(bp: BackwardPassResult, dx0: np.ndarray):
+    """`linear_rollout` through the numba kernel."""
+    from solvers.iddp_kernels import linear_rollout_kernel
+
+    N, nu = bp.k.shape
+    out = (np.empty((N + 1, bp.a.shape[1])), np.empty((N, nu)), np.empty(bp.xi.shape), np.empty(bp.xiT.shape))
+    linear_rollout_kernel(bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT, np.asarray(dx0, float), *out)
+    return out
+
+
 def _cho_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
     from scipy.linalg import solve_triangular
 
@@ -203,12 +227,20 @@ def merit_slope(d: StageDerivatives, dxs, dus, lam_k, lamT_k, mu, lams=None, lam
     return float(s) + dual_term
 
 
+_BACKENDS = {"numpy": (backward_pass, linear_rollout), "numba": (backward_pass_compiled, linear_rollout_compiled)}
+
+
 def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dict | None = None,
           callback: Callable[[dict], None] | None = None) -> Result:
     """Solve ``ocp`` from the guess ``(xs0, us0)`` (multipliers start at zero)."""
     opt = options if isinstance(options, IDDPOptions) else IDDPOptions.from_dict(options)
     if opt.merit not in ("al", "pdal"):
-        raise ValueError(f"solver.options.merit must be 'al' or 'pdal', got {opt.merit!r}")
+        raise ValueError(f"solver.merit must be 'al' or 'pdal', got {opt.merit!r}")
+    if opt.backend not in _BACKENDS:
+        raise ValueError(f"solver.backend must be one of {sorted(_BACKENDS)}, got {opt.backend!r}")
+    if opt.hessian_multipliers not in ("current", "estimate"):
+        raise ValueError(f"solver.hessian_multipliers must be 'current' or 'estimate', got {opt.hessian_multipliers!r}")
+    backward, rollout = _BACKENDS[opt.backend]
     xs, us = np.array(xs0, float), np.array(us0, float)
     N, nc, nT = ocp.N, ocp.nc, ocp.nT
     if xs.shape != (N + 1, ocp.space.nx) or us.shape != (N, ocp.nu):
@@ -253,11 +285,11 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         v0 = merit(d, lam_k, lamT_k, bcl.mu, *((lams, lamT) if pd else ()))
         alpha, bp = None, None
         while rho <= opt.rho_max:
-            bp = backward_pass(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
+            bp = backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
             if bp is None:
                 rho *= opt.rho_increase
                 continue
-            dxs, dus, dlams, dlamT = linear_rollout(bp, dx0)
+            dxs, dus, dlams, dlamT = rollout(bp, dx0)
             duals = (lams, lamT, dlams, dlamT) if pd else None
             slope = merit_slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, *(duals or ()))
             alpha = _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
