@@ -124,6 +124,34 @@ def _maybe_compiled(ocp: OCP, fn: ca.Function) -> ca.Function:
     return compiled(fn, ocp.cache_dir) if ocp.compile else fn
 
 
+class BufferedFunction:
+    """Zero-copy evaluation of a CasADi function on NumPy arrays (`Function.buffer`).
+
+    Converting a CasADi DM result to NumPy costs ~100 ns per entry, several times
+    the evaluation itself for the derivative blobs; binding NumPy memory avoids it.
+    Inputs may be given stage-major (``(N, n)`` C-order), which is the column-major
+    layout of CasADi's ``(n, N)`` mapped inputs; the output is ``(N, n_out)``.
+    """
+
+    def __init__(self, fn: ca.Function, n_cols: int = 1):
+        self.fn = fn
+        self.buf, self.trigger = fn.buffer()
+        self.ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        for i, a in enumerate(self.ins):
+            if a.size:  # an empty input (no parameters) has nothing to bind
+                self.buf.set_arg(i, memoryview(a))
+        self.out_shape = (n_cols, fn.nnz_out(0) // n_cols)
+
+    def __call__(self, *args) -> np.ndarray:
+        for dst, src in zip(self.ins, args):
+            dst[:] = np.ravel(src)
+        out = np.empty(self.out_shape[0] * self.out_shape[1])  # fresh: results outlive the next call
+        if out.size:
+            self.buf.set_res(0, memoryview(out))
+        self.trigger()
+        return out.reshape(self.out_shape)
+
+
 class _BatchedValues:
     """Zeroth-order evaluation of all stages: one mapped call."""
 
@@ -134,14 +162,14 @@ class _BatchedValues:
                             [ca.densify(ca.vertcat(ocp.stage_cost(x, u, p), ocp.stage_constraint(x, u, y, p)))])
         term = ca.Function("term_val", [x, pT],
                            [ca.densify(ca.vertcat(ocp.terminal_cost(x, pT), ocp.terminal_constraint(x, pT)))])
-        self.stage = _maybe_compiled(ocp, stage).map(ocp.N)
-        self.term = _maybe_compiled(ocp, term)
-        self.P, self.pT = ocp.stage_params.T.copy(), ocp.terminal_params
+        self.stage = BufferedFunction(_maybe_compiled(ocp, stage).map(ocp.N), ocp.N)
+        self.term = BufferedFunction(_maybe_compiled(ocp, term))
+        self.P, self.pT = ocp.stage_params, ocp.terminal_params
 
     def __call__(self, xs, us) -> StageValues:
         xs, us = np.asarray(xs, float), np.asarray(us, float)
-        out = np.asarray(self.stage(xs[:-1].T, us.T, xs[1:].T, self.P)).T
-        outT = np.asarray(self.term(xs[-1], self.pT)).ravel()
+        out = self.stage(xs[:-1], us, xs[1:], self.P)
+        outT = self.term(xs[-1], self.pT).ravel()
         return StageValues(costs=out[:, 0].copy(), c=out[:, 1:].copy(), terminal_cost=float(outT[0]), cT=outT[1:].copy())
 
 
@@ -174,13 +202,14 @@ class _BatchedDerivatives:
             outT = ca.substitute(outT, dx, ca.DM.zeros(ndx))
             self.term[exact] = ca.Function(f"term_der_{tag}", [x, pT, lamT], [ca.densify(outT)])
         self._ready: dict[bool, tuple] = {}
-        self.P, self.pT = ocp.stage_params.T.copy(), ocp.terminal_params
+        self.P, self.pT = ocp.stage_params, ocp.terminal_params
 
     def _functions(self, exact: bool):
         # compile only the variant (exact / Gauss–Newton) that is actually used
         if exact not in self._ready:
             fn, N = self.stage[exact]
-            self._ready[exact] = (_maybe_compiled(self.ocp, fn).map(N), _maybe_compiled(self.ocp, self.term[exact]))
+            self._ready[exact] = (BufferedFunction(_maybe_compiled(self.ocp, fn).map(N), N),
+                                  BufferedFunction(_maybe_compiled(self.ocp, self.term[exact])))
         return self._ready[exact]
 
     def __call__(self, xs, us, lams, lamT, exact_hessian) -> StageDerivatives:
@@ -188,12 +217,12 @@ class _BatchedDerivatives:
         N = self.ocp.N
         stage, term = self._functions(bool(exact_hessian))
         xs, us = np.asarray(xs, float), np.asarray(us, float)
-        blob = np.asarray(stage(xs[:-1].T, us.T, xs[1:].T, self.P, np.asarray(lams, float).T)).T
+        blob = stage(xs[:-1], us, xs[1:], self.P, lams)
         nz = 2 * ndx + nu
         sizes = [1, ndx, nu, nc, nc * nz, nz * nz]
         l, lx, lu, c, J, H = np.split(blob, np.cumsum(sizes)[:-1], axis=1)
         J = J.reshape(N, nc, nz)
-        tb = np.asarray(term(xs[-1], self.pT, np.asarray(lamT, float))).ravel()
+        tb = term(xs[-1], self.pT, lamT).ravel()
         tsizes = [1, ndx, nT, nT * ndx, ndx * ndx]
         hT, hx, cT, CT, hxx = np.split(tb, np.cumsum(tsizes)[:-1])
         return StageDerivatives(
