@@ -39,19 +39,22 @@ class StateSpace(ABC):
 
     def integrate(self, xs: np.ndarray, dxs: np.ndarray) -> np.ndarray:
         """Batched ``x ⊕ dx`` over the leading axis (or a single vector)."""
-        return _batched(self._integrate_fn, xs, dxs)
+        return self._batched("integrate", self._integrate_fn, xs, dxs)
 
     def difference(self, x0s: np.ndarray, x1s: np.ndarray) -> np.ndarray:
         """Batched ``x1 ⊖ x0`` over the leading axis (or a single vector)."""
-        return _batched(self._difference_fn, x0s, x1s)
+        return self._batched("difference", self._difference_fn, x0s, x1s)
 
+    def _batched(self, kind: str, fn: ca.Function, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        from problems.ocp import BufferedFunction  # one zero-copy evaluator per (operation, batch size)
 
-def _batched(fn: ca.Function, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    if a.ndim == 1:
-        return np.asarray(fn(a, b)).ravel()
-    out = fn.map(a.shape[0])(a.T, b.T)
-    return np.asarray(out).T.copy()
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        n = 1 if a.ndim == 1 else a.shape[0]
+        cache = self.__dict__.setdefault("_evaluators", {})
+        if (kind, n) not in cache:
+            cache[(kind, n)] = BufferedFunction(fn.map(n), n)
+        out = cache[(kind, n)](a, b)
+        return out.ravel() if a.ndim == 1 else out
 
 
 class VectorSpace(StateSpace):

@@ -144,17 +144,16 @@ def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k,
                 s += Mwx[p, j] * R[p, 0]
             Vx[j] = s
         for j in range(ndx):
-            for l in range(j + 1):
+            for l in range(ndx):
                 s = Ht[j, l]
                 for i in range(nc):
                     s += mu * Cx[t, i, j] * Cx[t, i, l]
-                s2 = Ht[l, j]
-                for i in range(nc):
-                    s2 += mu * Cx[t, i, l] * Cx[t, i, j]
                 for p in range(nw):
                     s += Mwx[p, j] * R[p, 1 + l]
-                    s2 += Mwx[p, l] * R[p, 1 + j]
-                v = 0.5 * (s + s2)
+                Vxx[j, l] = s
+        for j in range(ndx):  # symmetrize, as the reference does
+            for l in range(j):
+                v = 0.5 * (Vxx[j, l] + Vxx[l, j])
                 Vxx[j, l] = v
                 Vxx[l, j] = v
     return True
