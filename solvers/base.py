@@ -32,3 +32,7 @@ class Solver(ABC):
     @abstractmethod
     def solve_problem(self, spec, integrator, dt: float, callback=None) -> Result:
         """Transcribe and solve; ``callback(entry)`` is called once per iteration with the trace entry."""
+
+
+class UnsupportedProblem(ValueError):
+    """A solver cannot take this problem (a term it has no model for, a state it cannot represent)."""

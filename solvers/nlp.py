@@ -1,0 +1,268 @@
+"""General NLP solvers on the implicit transcription: CasADi's IPOPT and FATROP.
+
+The OCP of ``transcribe(spec, integrator, dt)`` (the one IDDP solves, hard
+constraints) becomes one NLP over ``w = (x_0, u_0, x_1, u_1, …, x_N)``::
+
+    min  Σ_t ℓ_t(x_t, u_t) + h(x_N)
+    s.t. −F(x_t, u_t, x_{t+1}) = 0,  g_t(x_t, u_t) = 0   (t < N; x_0 − x̄_0 = 0 with stage 0)
+         c_N(x_N) = 0
+
+built from the OCP's own CasADi functions with each stage's numeric parameters
+substituted, so rows of path terms that are inactive at a stage vanish
+symbolically and are dropped. Rows are ordered stage by stage (dynamics first,
+then that stage's path constraints), which is the layout FATROP's automatic
+structure detection needs: its gap-closing rows must read ``x_{k+1} − φ(x_k, u_k)``,
+hence the sign flip of ``F = φ ⊖ y`` (the multipliers reported in ``Result.lams``
+are converted back to the OCP's sign convention ``ℓ + λᵀc``).
+
+Implicit integrators (``integrator.explicit`` false, e.g. the variational
+integrator) have no ``x_{k+1} − φ(x_k, u_k)`` form; for FATROP the next state is then
+*lifted*: stage ``k`` gets the extra control ``w_k``, the gap-closing row is
+``x_{k+1} − w_k = 0`` and ``F(x_k, u_k, w_k) = 0`` becomes a path constraint. IPOPT
+takes the implicit rows as they are.
+
+Graph (option ``graph``): ``mx`` (default) calls the OCP's stage functions once per
+stage — fast to set up (UR5, RK4, N = 20: 0.8 s) but CasADi's MX Hessian of the
+Lagrangian evaluates ≈1.7× slower than ``sx``, which inlines every stage into one
+scalar graph whose setup grows with N (same problem: 9.5 s). End to end ``mx`` is
+faster at the suite's sizes; the harness times the whole plug-in call.
+
+States must live in a vector space (UR5, acrobot: ``nq = nv``); a robot with a
+free-flyer or continuous joints raises (optimizing tangent increments is not
+implemented).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from solvers.base import Solver, UnsupportedProblem
+from solvers.result import Result
+
+
+@dataclass
+class NLP:
+    """One NLP and the maps back to the OCP layout."""
+
+    w: ca.SX | ca.MX
+    f: ca.SX | ca.MX
+    g: ca.SX | ca.MX
+    N: int
+    nx: int
+    nu: int
+    x_index: list[np.ndarray]  # positions of x_t in w
+    u_index: list[np.ndarray]  # positions of u_t in w
+    stage_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
+    # per stage t: (rows of c_t, rows of g, sign); c_t row r ↔ sign · g[row]
+    terminal_rows: np.ndarray | None = None  # rows of g holding c_N (same order)
+    lifted: bool = False
+
+    def pack(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
+        w = np.zeros(self.w.numel())
+        for t in range(self.N + 1):
+            w[self.x_index[t]] = xs[t]
+        for t in range(self.N):
+            w[self.u_index[t]] = us[t]
+        if self.lifted:  # w_t = x_{t+1}
+            for t in range(self.N):
+                w[self.u_index[t][-1] + 1:self.x_index[t + 1][0]] = xs[t + 1]
+        return w
+
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        w = np.asarray(w, float).ravel()
+        xs = np.array([w[i] for i in self.x_index])
+        us = np.array([w[i] for i in self.u_index])
+        return xs, us
+
+
+def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
+    """The NLP of ``ocp`` with variables ordered ``x_0, u_0, x_1, u_1, …, x_N``
+    (``lift``: ``x_0, (u_0, w_0), x_1, …`` with ``x_{k+1} = w_k``).
+
+    ``graph``: ``mx`` calls the OCP's stage functions once per stage (CasADi derives
+    each stage function once: fast to build, fast Hessians); ``sx`` inlines every stage
+    into one scalar graph (slow to build beyond a few stages).
+    """
+    if graph not in ("mx", "sx"):
+        raise ValueError(f"graph must be 'mx' or 'sx', got {graph!r}")
+    sp = ocp.space
+    if sp.nx != sp.ndx:
+        raise UnsupportedProblem(f"the NLP solvers need a vector-space state (nx = ndx); problem {ocp.name!r} "
+                                  f"has nx={sp.nx}, ndx={sp.ndx} (free-flyer or continuous joints)")
+    N, nx, nu, nd = ocp.N, sp.nx, ocp.nu, ocp.n_dynamics
+    Sym = ca.MX if graph == "mx" else ca.SX
+    X = [Sym.sym(f"x{t}", nx) for t in range(N + 1)]
+    U = [Sym.sym(f"u{t}", nu) for t in range(N)]
+    Wl = [Sym.sym(f"w{t}", nx) for t in range(N)] if lift else []
+    xs_, us_, ys_ = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("y", nx)
+    parts, x_index, u_index, off = [], [], [], 0
+    for t in range(N + 1):
+        parts.append(X[t])
+        x_index.append(np.arange(off, off + nx))
+        off += nx
+        if t < N:
+            parts.append(U[t])
+            u_index.append(np.arange(off, off + nu))
+            off += nu
+            if lift:
+                parts.append(Wl[t])
+                off += nx
+    w = ca.vertcat(*parts)
+    f = 0
+    g, stage_rows, n = [], [], 0
+    for t in range(N):
+        p = ca.DM(ocp.stage_params[t])
+        f = f + ocp.stage_cost(X[t], U[t], p)
+        y = Wl[t] if lift else X[t + 1]
+        c = ocp.stage_constraint(X[t], U[t], y, p)
+        # path rows of terms inactive at this stage are symbolically zero once p is numeric
+        c_probe = c if graph == "sx" else ocp.stage_constraint(xs_, us_, ys_, p)
+        active = [i for i in range(nd, c.shape[0]) if not c_probe[i].is_zero()]
+        c_rows, g_rows, signs = [], [], []
+        if lift:
+            g.append(X[t + 1] - Wl[t])  # gap-closing x_{k+1} − w_k (no OCP row)
+            n += nx
+            dyn = c[:nd]
+            g.append(dyn)
+            c_rows += list(range(nd)); g_rows += list(range(n, n + nd)); signs += [1.0] * nd
+            n += nd
+        else:
+            g.append(-c[:nd])  # x_{k+1} − φ(x_k, u_k)
+            c_rows += list(range(nd)); g_rows += list(range(n, n + nd)); signs += [-1.0] * nd
+            n += nd
+        if t == 0:
+            g.append(X[0] - ca.DM(ocp.x0))
+            n += nx
+        if active:
+            g.append(c[active])
+            c_rows += active; g_rows += list(range(n, n + len(active))); signs += [1.0] * len(active)
+            n += len(active)
+        stage_rows.append((np.array(c_rows, int), np.array(g_rows, int), np.array(signs)))
+    pT = ca.DM(ocp.terminal_params)
+    f = f + ocp.terminal_cost(X[N], pT)
+    cT = ocp.terminal_constraint(X[N], pT)
+    g.append(cT)
+    terminal_rows = np.arange(n, n + cT.shape[0])
+    return NLP(w=w, f=f, g=ca.vertcat(*g), N=N, nx=nx, nu=nu, x_index=x_index, u_index=u_index,
+               stage_rows=stage_rows, terminal_rows=terminal_rows, lifted=lift)
+
+
+#: casadi return_status values that mean "stopped at the iteration limit"
+_MAX_ITER_STATUSES = {"Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "max_iter"}
+
+
+def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph: str = "mx", max_iter: int = 500,
+              tol: float = 1e-8, solver_options: dict | None = None, casadi_options: dict | None = None,
+              callback=None, name: str | None = None) -> Result:
+    """Solve ``ocp`` with ``casadi.nlpsol(plugin)`` from the guess ``(xs0, us0)``.
+
+    The trace comes from ``stats()["iterations"]`` after the solve (IPOPT: objective,
+    ``inf_pr``, ``inf_du``, barrier μ, step lengths, regularization per iteration), so
+    ``callback`` is replayed on it afterwards; FATROP records none and gets one final entry.
+    """
+    nlp = build_nlp(ocp, lift=lift, graph=graph)
+    ng = int(nlp.g.numel())
+    opts = {"print_time": False}
+    if plugin == "ipopt":
+        inner = {"max_iter": int(max_iter), "tol": float(tol), "print_level": 0, "sb": "yes"}
+        inner.update(solver_options or {})
+        opts["ipopt"] = inner
+    elif plugin == "fatrop":
+        inner = {"max_iter": int(max_iter), "tol": float(tol), "print_level": 0}
+        inner.update(solver_options or {})
+        opts.update({"structure_detection": "auto", "equality": [True] * ng, "fatrop": inner})
+    else:
+        raise ValueError(f"NLP plug-in must be 'ipopt' or 'fatrop', got {plugin!r}")
+    opts.update(casadi_options or {})
+    solver = ca.nlpsol(name or plugin, plugin, {"x": nlp.w, "f": nlp.f, "g": nlp.g}, opts)
+    w0 = nlp.pack(np.asarray(xs0, float), np.asarray(us0, float))
+    sol = solver(x0=w0, lbg=np.zeros(ng), ubg=np.zeros(ng))
+    stats = solver.stats()
+    xs, us = nlp.unpack(np.asarray(sol["x"]))
+    lam_g = np.asarray(sol["lam_g"]).ravel()
+    lams = np.zeros((ocp.N, ocp.nc))
+    for t, (c_rows, g_rows, signs) in enumerate(nlp.stage_rows):
+        lams[t, c_rows] = signs * lam_g[g_rows]
+    lamT = lam_g[nlp.terminal_rows].copy()
+    trace = _trace(stats)
+    if not trace:  # FATROP keeps no per-iteration record: one entry for the final point
+        trace = [dict(iter=int(stats.get("iter_count", 0)), cost=float(sol["f"]),
+                      primal_residual=float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0)),
+                      dual_residual=math.nan, mu=math.nan, alpha=math.nan, rho=math.nan)]
+    if callback is not None:
+        for entry in trace:
+            callback(entry)
+    status_text = f"{plugin}: {stats.get('return_status', '')}"
+    iterations = int(stats.get("iter_count", len(trace)))
+    if stats.get("success", False):
+        status = "converged"
+    elif str(stats.get("return_status", "")) in _MAX_ITER_STATUSES or iterations >= max_iter:
+        status = "max_iter"
+    else:
+        status = "diverged"
+    if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+        status = "diverged"
+    return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, lams=lams, lamT=lamT,
+                  message=status_text, solver=name or plugin)
+
+
+def _trace(stats: dict) -> list[dict]:
+    """Per-iteration entries from ``stats()["iterations"]`` (IPOPT; empty where absent)."""
+    it = stats.get("iterations") or {}
+    if not it or "inf_pr" not in it:
+        return []
+    n = len(it["inf_pr"])
+    col = lambda key: list(it.get(key, [math.nan] * n))  # noqa: E731
+    obj, pr, du, mu = col("obj"), col("inf_pr"), col("inf_du"), col("mu")
+    apr, adu, reg = col("alpha_pr"), col("alpha_du"), col("regularization_size")
+    return [dict(iter=k, cost=float(obj[k]), primal_residual=float(pr[k]), dual_residual=float(du[k]),
+                 mu=float(mu[k]), alpha=float(apr[k]), alpha_dual=float(adu[k]), rho=float(reg[k]))
+            for k in range(n)]
+
+
+class _NLPSolver(Solver):
+    """Shared plug-in body: implicit transcription with hard constraints, any integrator."""
+
+    plugin: str = ""
+    #: FATROP needs x_{k+1} − φ(x_k, u_k) rows: lift implicit integrators
+    lift_implicit: bool = False
+
+    def __init__(self, max_iter: int = 500, tol: float = 1e-8, graph: str = "mx", options: dict | None = None, **kw):
+        if kw:
+            raise ValueError(f"unknown {self.name} option(s) {sorted(kw)}; allowed: ['graph', 'max_iter', 'options', "
+                             f"'tol'] (pass {self.plugin}'s own options under 'options')")
+        if graph not in ("mx", "sx"):
+            raise ValueError(f"solver.graph must be 'mx' or 'sx', got {graph!r}")
+        super().__init__(max_iter=max_iter, tol=tol, graph=graph, options=dict(options or {}))
+        self.max_iter, self.tol, self.graph = int(max_iter), float(tol), graph
+        self.solver_options = dict(options or {})
+
+    def solve_problem(self, spec, integrator, dt, callback=None) -> Result:
+        from problems.spec import initial_guess, transcribe
+
+        self.check_integrator(integrator)
+        ocp = transcribe(spec, integrator, dt)
+        xs0, us0 = initial_guess(spec, ocp)
+        lift = self.lift_implicit and not getattr(integrator, "explicit", False)
+        try:
+            return solve_nlp(ocp, xs0, us0, self.plugin, lift=lift, graph=self.graph, max_iter=self.max_iter,
+                             tol=self.tol, solver_options=self.solver_options, callback=callback, name=self.name)
+        except UnsupportedProblem:
+            raise
+        except RuntimeError as exc:
+            return Result(status="error", xs=xs0, us=us0, iterations=0, message=f"{type(exc).__name__}: {exc}",
+                          solver=self.name)
+
+
+class Ipopt(_NLPSolver):
+    name = "ipopt"
+    plugin = "ipopt"
+
+
+class Fatrop(_NLPSolver):
+    name = "fatrop"
+    plugin = "fatrop"
+    lift_implicit = True
