@@ -111,7 +111,10 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
     pT = ca.vertcat(*p_fin) if p_fin else ca.SX.sym("pT", 0)
     params = np.zeros((N, int(p.numel())))
     for stages, offset, values in stage_values:
-        params[np.asarray(stages)[:, None], offset + np.arange(values.size)] = values
+        # the target is set on every stage (a valid point even where the term is off, so a
+        # residual such as a quaternion log stays finite); the flag selects the active stages
+        params[:, offset + 1:offset + values.size] = values[1:]
+        params[np.asarray(stages), offset] = 1.0
     Fxuy = F(x, u, y)
     cons = ca.vertcat(Fxuy, *run_cons)
     xT = x
