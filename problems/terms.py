@@ -135,3 +135,20 @@ def residual_function(term: Term, robot, nq: int, nv: int, nu: int) -> ca.Functi
     q, v, u = ca.SX.sym("q", nq), ca.SX.sym("v", nv), ca.SX.sym("u", nu)
     tgt = ca.SX.sym("target", int(np.size(term.target)))
     return ca.Function(term.name, [q, v, u, tgt], [term.residual(robot, q, v, u, tgt)])
+
+
+@dataclass
+class SelectedJointVelocity(Term):
+    """r = v[selection] − v̄ (zero by default): some velocity coordinates only, e.g. the
+    free-flyer base twist of a robot whose joint velocities the contacts determine."""
+
+    selection: list[int] = field(default_factory=list)
+
+    def dim(self, robot):
+        return len(self.selection)
+
+    def residual(self, robot, q, v, u, target):
+        if not self.selection:
+            raise ValueError(f"term {self.name!r}: selection must list at least one velocity index")
+        r = v[self.selection]
+        return r - target if target.numel() else r
