@@ -22,8 +22,15 @@ class Integrator(ABC):
         return spec.x0
 
     @abstractmethod
+    def residual_expr(self, robot, spec, x, u, y, dt):
+        """Symbolic ``F(x, u, y)``; ``dt`` may be a number or a CasADi symbol (then one compiled
+        function serves every time step)."""
+
     def residual(self, robot, spec, dt: float) -> ca.Function:
-        """``F(x, u, y)`` as a CasADi function."""
+        """``F(x, u, y)`` as a CasADi function at a fixed ``dt``."""
+        sp = self.state_space(robot, spec)
+        x, y, u = ca.SX.sym("x", sp.nx), ca.SX.sym("y", sp.nx), ca.SX.sym("u", robot.nu)
+        return ca.Function(f"{self.name}_F", [x, u, y], [self.residual_expr(robot, spec, x, u, y, dt)])
 
 
 class ExplicitIntegrator(Integrator):
@@ -40,11 +47,8 @@ class ExplicitIntegrator(Integrator):
         x, u = ca.SX.sym("x", sp.nx), ca.SX.sym("u", robot.nu)
         return ca.Function(f"{self.name}_step", [x, u], [self.step_sym(robot, x, u, dt)])
 
-    def residual(self, robot, spec, dt):
-        sp = self.state_space(robot, spec)
-        x, y, u = ca.SX.sym("x", sp.nx), ca.SX.sym("y", sp.nx), ca.SX.sym("u", robot.nu)
-        phi = self.step_sym(robot, x, u, dt)
-        return ca.Function(f"{self.name}_F", [x, u, y], [sp.difference_sym(y, phi)])  # φ ⊖ y
+    def residual_expr(self, robot, spec, x, u, y, dt):
+        return self.state_space(robot, spec).difference_sym(y, self.step_sym(robot, x, u, dt))  # φ ⊖ y
 
 
 def continuous_dynamics(robot, x, u):

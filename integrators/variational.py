@@ -86,11 +86,9 @@ class VariationalIntegrator(Integrator):
         dyn = del_residual(robot, dt, q_prev, q, q1) + dt * ca.mtimes(ca.DM(robot.B), u)
         return q, q1, kin, dyn
 
-    def residual(self, robot, spec, dt):
-        sp = self.state_space(robot, spec)
-        x, y, u = ca.SX.sym("x", sp.nx), ca.SX.sym("y", sp.nx), ca.SX.sym("u", robot.nu)
+    def residual_expr(self, robot, spec, x, u, y, dt):
         _, _, kin, dyn = self._residual_rows(robot, x, u, y, dt)
-        return ca.Function(f"{self.name}_F", [x, u, y], [ca.vertcat(kin, dyn)])
+        return ca.vertcat(kin, dyn)
 
     def initial_state(self, robot, spec) -> np.ndarray:
         return np.asarray(spec.x0, float)
@@ -131,9 +129,7 @@ class ConstrainedVariationalIntegrator(VariationalIntegrator):
         q = ca.SX.sym("q", robot.nq)
         return ca.Function("Dphi", [q], [_tangent_gradient(phi, q, robot.nv, robot.sym.integrate)])
 
-    def residual(self, robot, spec, dt):
-        sp = self.state_space(robot, spec)
-        x, y, u = ca.SX.sym("x", sp.nx), ca.SX.sym("y", sp.nx), ca.SX.sym("u", robot.nu)
+    def residual_expr(self, robot, spec, x, u, y, dt):
         phi = self.constraint_sym(robot, spec)
         q, q1, kin, dyn = self._residual_rows(robot, x, u, y, dt)
         lam1 = self._split(robot, y)[2]
@@ -141,7 +137,7 @@ class ConstrainedVariationalIntegrator(VariationalIntegrator):
         nv = robot.nv
         eps = ca.SX.sym("eps", nv)
         jt_lam = ca.substitute(ca.gradient(ca.dot(lam1, phi(robot.sym.integrate(q, eps))), eps), eps, ca.DM.zeros(nv))
-        return ca.Function(f"{self.name}_F", [x, u, y], [ca.vertcat(kin, dyn + dt * jt_lam, phi(q1))])
+        return ca.vertcat(kin, dyn + dt * jt_lam, phi(q1))
 
     def static_force(self, robot, spec, u: np.ndarray | None = None) -> np.ndarray:
         """Least-squares contact forces ``λ`` of the standing equilibrium at ``spec.q0``:

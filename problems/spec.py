@@ -65,15 +65,16 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
     robot = spec.robot
     N = horizon_steps(spec.T, dt)
     space = integrator.state_space(robot, spec)
-    F = integrator.residual(robot, spec, dt)
     nx, nu, nq, nv = space.nx, robot.nu, robot.nq, robot.nv
     x, y, u = ca.SX.sym("x", nx), ca.SX.sym("y", nx), ca.SX.sym("u", nu)
+    # Δt is a stage parameter, not a constant: one compiled function serves every time step
+    dt_p = ca.SX.sym("dt")
     q, v = x[:nq], x[nq:nq + nv]
 
     term_params = []  # numeric terminal targets, in parameter order
     run_cost, run_cons, run_labels = 0, [], []
     fin_cost, fin_cons, fin_labels = 0, [], []
-    p_run, p_fin = [], []  # symbolic parameter pieces
+    p_run, p_fin = [dt_p], []  # symbolic parameter pieces
     stage_values = []  # (stage indices, column offset, values) to fill the numeric parameter arrays
     for term in spec.terms:
         stages = spec.stages_of(term, dt)
@@ -90,7 +91,7 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
                 run_cons.append(flag * r)
                 run_labels += [term.name] * r.numel()
             else:
-                scale = dt if term.integral else 1.0
+                scale = dt_p if term.integral else 1.0
                 run_cost = run_cost + flag * (coef * scale) * ca.sumsqr(r)
             offset = sum(int(pp.numel()) for pp in p_run)
             p_run += [flag, tgt]
@@ -107,15 +108,16 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
                 fin_cost = fin_cost + coef * ca.sumsqr(r)
             p_fin.append(tgt)
             term_params.append(target)
-    p = ca.vertcat(*p_run) if p_run else ca.SX.sym("p", 0)
+    p = ca.vertcat(*p_run)
     pT = ca.vertcat(*p_fin) if p_fin else ca.SX.sym("pT", 0)
     params = np.zeros((N, int(p.numel())))
+    params[:, 0] = dt
     for stages, offset, values in stage_values:
         # the target is set on every stage (a valid point even where the term is off, so a
         # residual such as a quaternion log stays finite); the flag selects the active stages
         params[:, offset + 1:offset + values.size] = values[1:]
         params[np.asarray(stages), offset] = 1.0
-    Fxuy = F(x, u, y)
+    Fxuy = integrator.residual_expr(robot, spec, x, u, y, dt_p)
     cons = ca.vertcat(Fxuy, *run_cons)
     xT = x
     return OCP(
