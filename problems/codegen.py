@@ -29,7 +29,7 @@ def cache_key(fn: ca.Function) -> str:
     return h.hexdigest()[:24]
 
 
-def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = "-O2") -> ca.Function:
+def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = "-O1") -> ca.Function:
     """Return ``fn`` as an external compiled function, building it if it is not cached."""
     cache = Path(cache_dir) if cache_dir else DEFAULT_CACHE
     cache.mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,7 @@
 # Implicit DDP (paper §II). Defaults documented in solvers/iddp.py:IDDPOptions.
 _target_: solvers.iddp.IDDP
-compile: false        # compile the stage derivative functions to C (cached on disk)
+compile: true         # generate C for the stage functions, gcc -O1, cached in ~/.cache/iddp-bench (IDDP_BENCH_CACHE);
+                      # first use per robot+integrator+task costs 5-15 s (UR5), ~2 min (Solo): use false for one-off Solo runs
 max_iter: 500
 tol_primal: 1.0e-8    # eta*: ||c||_inf, dynamics included
 tol_dual: 1.0e-6      # eps*: ||grad L||_inf
