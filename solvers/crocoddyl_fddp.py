@@ -29,6 +29,7 @@ suite's convention ``δu = K δx`` and is therefore ``−solver.K``.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -433,11 +434,13 @@ class CrocoddylFDDP(Solver):
         args = [list(xs0), list(us0), self.max_iter, False]
         if self.reg_init is not None:
             args.append(float(self.reg_init))
+        t0 = time.perf_counter()
         try:
             converged = solver.solve(*args)
         except Exception as exc:  # noqa: BLE001 — a crashed solve is a record, not a crash
             return Result(status="error", xs=xs0, us=us0, iterations=len(trace), trace=trace,
                           message=f"{type(exc).__name__}: {exc}", solver=self.name)
+        solve_time = time.perf_counter() - t0
         xs, us = _as_array(solver.xs), _as_array(solver.us)
         if converged:
             status, message = "converged", ""
@@ -450,4 +453,4 @@ class CrocoddylFDDP(Solver):
             status, message = "diverged", "non-finite trajectory"
         K = -_as_array(solver.K).reshape(len(us), us.shape[1], -1)
         return Result(status=status, xs=xs, us=us, iterations=len(trace), trace=trace, K=K, message=message,
-                      solver=self.name)
+                      solver=self.name, timings={"solve": solve_time})

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import math
 
+import time
+
 import numpy as np
 
 from solvers.base import Solver
@@ -93,11 +95,13 @@ class CSQP(Solver):
             cbs.append(mim_solvers.CallbackVerbose())
         solver.setCallbacks(cbs)
         max_iter = int(o["max_iter"])
+        t0 = time.perf_counter()
         try:
             converged = solver.solve(list(xs0), list(us0), max_iter, False)
         except Exception as exc:  # noqa: BLE001
             return Result(status="error", xs=xs0, us=us0, iterations=len(trace), trace=trace,
                           message=f"{type(exc).__name__}: {exc}", solver=self.name)
+        solve_time = time.perf_counter() - t0
         xs, us = _as_array(solver.xs), _as_array(solver.us)
         iterations = int(solver.iter)
         if converged:
@@ -110,4 +114,4 @@ class CSQP(Solver):
             status, message = "diverged", "non-finite trajectory"
         K = -_as_array(solver.K).reshape(len(us), us.shape[1], -1)
         return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, K=K, message=message,
-                      solver=self.name)
+                      solver=self.name, timings={"solve": solve_time})

@@ -14,6 +14,8 @@ included within f_t"), so every stage has the same constraint size.
 from __future__ import annotations
 
 import math
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable
 
@@ -253,6 +255,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     bcl = bcl_initial(opt.mu_init, opt.eta0, opt.omega0, opt.bcl_alpha, opt.tol_primal, opt.tol_dual)
     rho = opt.rho_init
     trace: list[dict] = []
+    clock = _PhaseClock()
     status, message, K = "max_iter", "", None
     dx0 = ocp.space.difference(xs[0], ocp.x0)
     for it in range(opt.max_iter + 1):
@@ -261,7 +264,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             lh, lhT = lam_k + bcl.mu * v.c, lamT_k + bcl.mu * v.cT
         else:
             lh, lhT = lams, lamT
-        d = ocp.derivatives(xs, us, lh, lhT, opt.exact_hessian)
+        with clock("derivatives"):
+            d = ocp.derivatives(xs, us, lh, lhT, opt.exact_hessian)
         grad_x, grad_u = lagrangian_gradient(d, lams, lamT)
         primal = _inf(d.c, d.cT, dx0)
         dual = _inf(grad_x, grad_u)
@@ -285,14 +289,17 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         v0 = merit(d, lam_k, lamT_k, bcl.mu, *((lams, lamT) if pd else ()))
         alpha, bp = None, None
         while rho <= opt.rho_max:
-            bp = backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
+            with clock("backward_pass"):
+                bp = backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
             if bp is None:
                 rho *= opt.rho_increase
                 continue
-            dxs, dus, dlams, dlamT = rollout(bp, dx0)
+            with clock("linear_rollout"):
+                dxs, dus, dlams, dlamT = rollout(bp, dx0)
             duals = (lams, lamT, dlams, dlamT) if pd else None
             slope = merit_slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, *(duals or ()))
-            alpha = _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
+            with clock("line_search"):
+                alpha = _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             if alpha is not None:
                 break
             rho *= opt.rho_increase
@@ -318,7 +325,23 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                  alpha=float("nan"), merit=float("nan"), cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
     trace.append(final)
     return Result(status=status, xs=xs, us=us, iterations=len(trace) - 1, trace=trace, lams=lams, lamT=lamT,
+                  timings=clock.totals,
                   K=K, message=message, solver="iddp")
+
+
+class _PhaseClock:
+    """Accumulated wall time per phase of the iteration (for `make bench`'s breakdown)."""
+
+    def __init__(self):
+        self.totals: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, phase: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.totals[phase] = self.totals.get(phase, 0.0) + time.perf_counter() - t0
 
 
 def _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
@@ -356,4 +379,11 @@ class IDDP(Solver):
 
         ocp = transcribe(spec, integrator, dt, compile=self.compile, cache_dir=self.cache_dir)
         xs, us = initial_guess(spec, ocp)
-        return solve(ocp, xs, us, self.options, callback=callback)
+        opt = IDDPOptions.from_dict(self.options)
+        # build (or load the compiled) evaluation functions before the clock starts
+        ocp.values(xs, us)
+        ocp.derivatives(xs, us, np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT), opt.exact_hessian)
+        t0 = time.perf_counter()
+        result = solve(ocp, xs, us, opt, callback=callback)
+        result.timings["solve"] = time.perf_counter() - t0
+        return result

@@ -33,18 +33,25 @@ def _cholesky_inplace(M, n):
 
 @njit(cache=True, fastmath=False)
 def _cho_solve_inplace(L, B, n, m):
-    """Solve (L Lᵀ) X = B in place for the m columns of B."""
-    for col in range(m):
-        for i in range(n):
-            s = B[i, col]
-            for p in range(i):
-                s -= L[i, p] * B[p, col]
-            B[i, col] = s / L[i, i]
-        for i in range(n - 1, -1, -1):
-            s = B[i, col]
-            for p in range(i + 1, n):
-                s -= L[p, i] * B[p, col]
-            B[i, col] = s / L[i, i]
+    """Solve (L Lᵀ) X = B in place for the m columns of B (row operations: contiguous)."""
+    for i in range(n):
+        for p in range(i):
+            f = L[i, p]
+            if f != 0.0:
+                for col in range(m):
+                    B[i, col] -= f * B[p, col]
+        d = 1.0 / L[i, i]
+        for col in range(m):
+            B[i, col] *= d
+    for i in range(n - 1, -1, -1):
+        for p in range(i + 1, n):
+            f = L[p, i]
+            if f != 0.0:
+                for col in range(m):
+                    B[i, col] -= f * B[p, col]
+        d = 1.0 / L[i, i]
+        for col in range(m):
+            B[i, col] *= d
 
 
 @njit(cache=True, fastmath=False)
@@ -78,39 +85,63 @@ def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k,
     R = np.empty((nw, 1 + ndx))  # [mw | Mwx], overwritten by the solution
     Mwx = np.empty((nw, ndx))
     Qx = np.empty(ndx)
+    rows = np.empty(nc, np.int64)  # constraint rows with a nonzero (u, y) part at this stage
+    xrows = np.empty(nc, np.int64)  # rows with a nonzero x part
     for t in range(N - 1, -1, -1):
         Ht = H[t]
+        nr = 0
+        nxr = 0
         for i in range(nc):
             chat[i] = c[t, i] - (lams[t, i] - lam_k[t, i]) / mu
+            nz = False
             for j in range(nu):
                 Cw[i, j] = Cu[t, i, j]
+                nz = nz or Cu[t, i, j] != 0.0
             for j in range(ndx):
                 Cw[i, nu + j] = Cy[t, i, j]
+                nz = nz or Cy[t, i, j] != 0.0
+            if nz:
+                rows[nr] = i
+                nr += 1
+            nzx = False
+            for j in range(ndx):
+                nzx = nzx or Cx[t, i, j] != 0.0
+            if nzx:
+                xrows[nxr] = i
+                nxr += 1
         for j in range(ndx):
             s = lx[t, j]
-            for i in range(nc):
+            for r in range(nxr):
+                i = xrows[r]
                 s += Cx[t, i, j] * lams[t, i]
             Qx[j] = s
-        # condensed matrix and right-hand sides
+        # condensed matrix and right-hand sides, as rank-one updates over the active rows
+        # (inactive path rows are all-zero; structural zeros of C_w, e.g. F_y = −I, are skipped)
         for p in range(nw):
             for q in range(p + 1):
-                s = Ht[ndx + p, ndx + q]
-                if p >= nu and q >= nu:
-                    s += Vxx[p - nu, q - nu]
-                for i in range(nc):
-                    s += mu * Cw[i, p] * Cw[i, q]
-                M[p, q] = s
+                M[p, q] = Ht[ndx + p, ndx + q]
+            for q in range(ndx):
+                Mwx[p, q] = Ht[ndx + p, q]
+            R[p, 0] = lu[t, p] if p < nu else Vx[p - nu]
+        for p in range(ndx):
+            for q in range(p + 1):
+                M[nu + p, nu + q] += Vxx[p, q]
+        for r in range(nr):
+            i = rows[r]
+            wi = lams[t, i] + mu * chat[i]
+            for p in range(nw):
+                cip = Cw[i, p]
+                if cip != 0.0:
+                    f = mu * cip
+                    for q in range(p + 1):
+                        M[p, q] += f * Cw[i, q]
+                    for q in range(ndx):
+                        Mwx[p, q] += f * Cx[t, i, q]
+                    R[p, 0] += cip * wi
+        for p in range(nw):
             M[p, p] += rho
             for q in range(ndx):
-                s = Ht[ndx + p, q]
-                for i in range(nc):
-                    s += mu * Cw[i, p] * Cx[t, i, q]
-                Mwx[p, q] = s
-                R[p, 1 + q] = s
-            s = lu[t, p] if p < nu else Vx[p - nu]
-            for i in range(nc):
-                s += Cw[i, p] * (lams[t, i] + mu * chat[i])
-            R[p, 0] = s
+                R[p, 1 + q] = Mwx[p, q]
         if not _cholesky_inplace(M, nw):
             return False
         _cho_solve_inplace(M, R, nw, 1 + ndx)
@@ -127,30 +158,40 @@ def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k,
                 A[t, p, q] = R[nu + p, 1 + q]
         for i in range(nc):
             s = chat[i]
+            for q in range(ndx):
+                Xi[t, i, q] = Cx[t, i, q]
             for p in range(nw):
-                s += Cw[i, p] * R[p, 0]
+                cip = Cw[i, p]
+                if cip != 0.0:
+                    s += cip * R[p, 0]
+                    for q in range(ndx):
+                        Xi[t, i, q] += cip * R[p, 1 + q]
             xi[t, i] = mu * s
             for q in range(ndx):
-                s = Cx[t, i, q]
-                for p in range(nw):
-                    s += Cw[i, p] * R[p, 1 + q]
-                Xi[t, i, q] = mu * s
+                Xi[t, i, q] *= mu
         # value function of stage t
         for j in range(ndx):
-            s = Qx[j]
-            for i in range(nc):
-                s += mu * Cx[t, i, j] * chat[i]
-            for p in range(nw):
-                s += Mwx[p, j] * R[p, 0]
-            Vx[j] = s
-        for j in range(ndx):
+            Vx[j] = Qx[j]
             for l in range(ndx):
-                s = Ht[j, l]
-                for i in range(nc):
-                    s += mu * Cx[t, i, j] * Cx[t, i, l]
-                for p in range(nw):
-                    s += Mwx[p, j] * R[p, 1 + l]
-                Vxx[j, l] = s
+                Vxx[j, l] = Ht[j, l]
+        for r in range(nxr):
+            i = xrows[r]
+            f = mu * chat[i]
+            for j in range(ndx):
+                cij = Cx[t, i, j]
+                Vx[j] += f * cij
+                if cij != 0.0:
+                    g = mu * cij
+                    for l in range(ndx):
+                        Vxx[j, l] += g * Cx[t, i, l]
+        for p in range(nw):
+            f = R[p, 0]
+            for j in range(ndx):
+                mpj = Mwx[p, j]
+                Vx[j] += mpj * f
+                if mpj != 0.0:
+                    for l in range(ndx):
+                        Vxx[j, l] += mpj * R[p, 1 + l]
         for j in range(ndx):  # symmetrize, as the reference does
             for l in range(j):
                 v = 0.5 * (Vxx[j, l] + Vxx[l, j])

@@ -34,6 +34,7 @@ implemented).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -179,7 +180,9 @@ def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph
     opts.update(casadi_options or {})
     solver = ca.nlpsol(name or plugin, plugin, {"x": nlp.w, "f": nlp.f, "g": nlp.g}, opts)
     w0 = nlp.pack(np.asarray(xs0, float), np.asarray(us0, float))
+    t0 = time.perf_counter()
     sol = solver(x0=w0, lbg=np.zeros(ng), ubg=np.zeros(ng))
+    solve_time = time.perf_counter() - t0
     stats = solver.stats()
     xs, us = nlp.unpack(np.asarray(sol["x"]))
     lam_g = np.asarray(sol["lam_g"]).ravel()
@@ -206,7 +209,7 @@ def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph
     if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
         status = "diverged"
     return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, lams=lams, lamT=lamT,
-                  message=status_text, solver=name or plugin)
+                  message=status_text, solver=name or plugin, timings={"solve": solve_time})
 
 
 def _trace(stats: dict) -> list[dict]:

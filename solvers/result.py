@@ -25,6 +25,7 @@ class Result:
     lams: np.ndarray | None = None  # stage multipliers (N, nc): dynamics rows first
     lamT: np.ndarray | None = None  # terminal multipliers
     K: np.ndarray | None = None  # feedback gains δu = K δx (N, nu, ndx), where the solver has them
+    timings: dict[str, float] = field(default_factory=dict)  # seconds per phase, where the solver reports them
     message: str = ""
     solver: str = ""
 

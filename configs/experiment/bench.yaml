@@ -1,0 +1,29 @@
+# `make bench` (runners/bench.py): per-iteration and time-to-solution of every solver on the
+# same instances, measured in one process, interleaved, after a warm-up. Not a Hydra multirun:
+# read by runners/bench.py (`python -m runners.bench [--quick]`).
+bench:
+  problem: ur5_waypoints
+  seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
+  dts: [0.01, 0.02, 0.05, 0.1]
+  repeats: 3                # timed repetitions per (instance, solver); the median is reported
+  reference: croco_fddp_euler   # ratios are against this entry, measured in the same run
+  entries:                  # label: solver config file + overrides, integrator config file
+    iddp_euler:        {solver: iddp, integrator: euler, options: {compile: true}}
+    iddp_variational:  {solver: iddp, integrator: variational, options: {compile: true}}
+    croco_fddp_euler:  {solver: crocoddyl_fddp, integrator: euler}
+    croco_fddp_rk4:    {solver: crocoddyl_fddp, integrator: rk4}
+    csqp_euler:        {solver: csqp, integrator: euler}
+    ipopt_euler:       {solver: ipopt, integrator: euler}
+    fatrop_euler:      {solver: fatrop, integrator: euler}
+  slow_entries: [ipopt_euler, fatrop_euler]   # one repetition and seeds 0-4 only (seconds per solve)
+  scaling:                  # time per iteration vs N on UR5 seed 0, T = 1 s (dt = T / N)
+    entries: [iddp_euler, croco_fddp_euler]
+    N: [10, 20, 50, 100, 200, 500, 1000]
+  solo:                     # IDDP on the Solo tasks (no peer supports the contact transcription)
+    - {problem: solo8_bowing, integrator: variational_constrained, dt: 0.02}
+    - {problem: solo12_spin, integrator: variational_constrained, dt: 0.02}
+  quick:                    # `--quick`: a first look in about a minute
+    seeds: [0, 1]
+    dts: [0.01, 0.1]
+    repeats: 2
+    scaling_N: [10, 100, 1000]

@@ -1,0 +1,336 @@
+"""`make bench`: time per iteration and time to solution of every solver on the same
+instances, in one process, interleaved, after a warm-up; ratios against Crocoddyl's FDDP
+measured in the same run; IDDP's per-phase breakdown; scaling with N; performance profiles.
+
+    python -m runners.bench            # configs/experiment/bench.yaml -> paper/BENCH.md, paper/figures/bench_*.png
+    python -m runners.bench --quick    # a first look
+
+Only the solve is timed (each plug-in reports ``timings["solve"]``: problem building,
+code loading and the initial guess are excluded for every solver alike).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import statistics
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "experiment" / "bench.yaml"
+PHASES = ("derivatives", "backward_pass", "linear_rollout", "line_search")
+
+
+def plugin(kind: str, name: str, overrides: dict | None = None):
+    """A solver / integrator instance from its config file, with overrides."""
+    cfg = OmegaConf.load(ROOT / "configs" / kind / f"{name}.yaml")
+    return instantiate(OmegaConf.merge(cfg, overrides or {}))
+
+
+def problem(name: str, seed: int = 0, **overrides):
+    cfg = OmegaConf.merge(OmegaConf.load(ROOT / "configs" / "problem" / f"{name}.yaml"), overrides)
+    return instantiate(cfg, seed=seed)
+
+
+def measure(solver, spec, integrator, dt: float) -> dict:
+    """One solve: status, iterations, solve time, time per iteration, IDDP's phase times."""
+    from runners.metrics import evaluate
+
+    res = solver.solve_problem(spec, integrator, dt)
+    solve_s = float(res.timings.get("solve", math.nan))
+    it = max(int(res.iterations), 1)
+    try:
+        success = bool(evaluate(spec, integrator, dt, res)["success"])
+    except Exception:  # noqa: BLE001 — an unevaluable result is simply not a success
+        success = False
+    return {"status": res.status, "success": success, "iterations": int(res.iterations), "solve_s": solve_s,
+            "per_iter_s": solve_s / it, "phases": {k: v / it for k, v in res.timings.items() if k in PHASES}}
+
+
+def run_grid(cfg: dict, entries: dict, log) -> list[dict]:
+    """Interleave every entry on every instance; the first pass over the first instance is a warm-up."""
+    rows = []
+    slow = set(cfg.get("slow_entries", []))
+    labels = list(entries)
+    first = True
+    for dt in cfg["dts"]:
+        for seed in cfg["seeds"]:
+            spec = problem(cfg["problem"], seed=seed)
+            for rep in range(cfg["repeats"] + (1 if first else 0)):
+                warm = first and rep == 0
+                order = labels[rep % len(labels):] + labels[:rep % len(labels)]  # rotate: no fixed position bias
+                for label in order:
+                    if label in slow and (seed > 4 or rep > (1 if first else 0)):
+                        continue
+                    solver, integrator = entries[label]
+                    m = measure(solver, spec, integrator, dt)
+                    if not warm:
+                        rows.append({"label": label, "dt": dt, "N": round(spec.T / dt), "seed": seed, "rep": rep, **m})
+                log(f"dt={dt} seed={seed} rep={rep}{' (warm-up)' if warm else ''} done")
+            first = False
+    return rows
+
+
+def median(xs) -> float:
+    xs = [x for x in xs if x is not None and math.isfinite(x)]
+    return statistics.median(xs) if xs else math.nan
+
+
+def per_instance(rows: list[dict]) -> dict:
+    """(label, dt, seed) -> median over repetitions of each timing."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["label"], r["dt"], r["seed"]), []).append(r)
+    out = {}
+    for key, rs in groups.items():
+        out[key] = {"per_iter_s": median([r["per_iter_s"] for r in rs]), "solve_s": median([r["solve_s"] for r in rs]),
+                    "iterations": rs[0]["iterations"], "success": rs[0]["success"], "status": rs[0]["status"],
+                    "phases": {p: median([r["phases"].get(p, math.nan) for r in rs]) for p in PHASES}}
+    return out
+
+
+def scaling(cfg: dict, entries: dict, Ns: list[int], log) -> dict:
+    """label -> [(N, median time per iteration)] on UR5 seed 0 with T fixed."""
+    spec = problem(cfg["problem"], seed=0)
+    out = {}
+    for label in cfg["scaling"]["entries"]:
+        solver, integrator = entries[label]
+        pts = []
+        for N in Ns:
+            dt = spec.T / N
+            ms = [measure(solver, spec, integrator, dt) for _ in range(2)]
+            pts.append((N, min(m["per_iter_s"] for m in ms)))
+            log(f"scaling {label} N={N}: {pts[-1][1] * 1e3:.3f} ms/iter")
+        out[label] = pts
+    return out
+
+
+def loglog_slope(pts) -> float:
+    x = np.log([p[0] for p in pts])
+    y = np.log([p[1] for p in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def performance_profile(inst: dict, labels: list[str]) -> dict:
+    """Dolan–Moré: for each label, the sorted ratios solve_s / best solve_s over instances it solved."""
+    instances = sorted({(dt, seed) for (_, dt, seed) in inst})
+    ratios = {lab: [] for lab in labels}
+    counted = 0
+    for dt, seed in instances:
+        times = {lab: inst[(lab, dt, seed)]["solve_s"] for lab in labels
+                 if (lab, dt, seed) in inst and inst[(lab, dt, seed)]["success"]}
+        present = [lab for lab in labels if (lab, dt, seed) in inst]
+        if len(present) < len(labels):
+            continue  # compare on instances every solver was run on
+        counted += 1
+        if not times:
+            continue
+        best = min(times.values())
+        for lab, t in times.items():
+            ratios[lab].append(t / best)
+    return {"n_instances": counted, "ratios": {k: sorted(v) for k, v in ratios.items()}}
+
+
+def _machine() -> str:
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import os
+
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def _versions() -> str:
+    from importlib.metadata import version
+
+    pk = ["pin", "crocoddyl", "mim-solvers", "casadi", "numpy", "numba"]
+    out = []
+    for p in pk:
+        try:
+            out.append(f"{p} {version(p)}")
+        except Exception:  # noqa: BLE001
+            out.append(f"{p} ?")
+    return ", ".join(out)
+
+
+def plots(scal: dict, prof: dict, inst: dict, labels: list[str], out_dir: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = []
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for label, pts in scal.items():
+        N = [p[0] for p in pts]
+        t = [p[1] * 1e3 for p in pts]
+        ax.loglog(N, t, "o-", label=f"{label} (slope {loglog_slope(pts):.2f})")
+    ax.set_xlabel("N (stages), T = 1 s")
+    ax.set_ylabel("time per iteration [ms]")
+    ax.set_title("UR5 waypoints: time per iteration vs N")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out_dir / "bench_scaling.png", dpi=130)
+    plt.close(fig)
+    files.append("bench_scaling.png")
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    n = max(prof["n_instances"], 1)
+    taus = np.logspace(0, 3, 200)
+    for label in labels:
+        r = np.asarray(prof["ratios"][label])
+        ax.step(taus, [(r <= tau).sum() / n for tau in taus], where="post", label=label)
+    ax.set_xscale("log")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("τ (time to solution / best)")
+    ax.set_ylabel("fraction of instances solved within τ × best")
+    ax.set_title(f"Performance profile, UR5 grid ({prof['n_instances']} instances; success = hard constraints met)",
+                 fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "bench_profile.png", dpi=130)
+    plt.close(fig)
+    files.append("bench_profile.png")
+    return files
+
+
+def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files) -> str:
+    dts = cfg["dts"]
+    lines = ["# Benchmark", "",
+             f"Generated by `make bench` (`runners/bench.py`, `configs/experiment/bench.yaml`) on "
+             f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M UTC}, {elapsed / 60:.1f} min.", "",
+             f"* Machine: {_machine()}; one thread per solver (OPENBLAS_NUM_THREADS=1, Crocoddyl nthreads=1).",
+             f"* Versions: {_versions()}.",
+             f"* Problem: {cfg['problem']}, seeds {cfg['seeds'][0]}–{cfg['seeds'][-1]}, T = 1 s; "
+             f"median over {cfg['repeats']} interleaved repetitions per instance, then over instances. "
+             "Only the solve is timed (no problem building, no code generation).", ""]
+
+    def ms(x):
+        return "—" if not math.isfinite(x) else f"{x * 1e3:.3f}"
+
+    lines += ["## Time per iteration [ms] (median over instances)", "",
+              "| solver | " + " | ".join(f"dt = {int(d * 1000)} ms (N = {round(1 / d)})" for d in dts) + " |",
+              "|---|" + "---|" * len(dts)]
+    for lab in labels:
+        cells = [ms(median([v["per_iter_s"] for (la, d, _), v in inst.items() if la == lab and d == dt]))
+                 for dt in dts]
+        lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+    lines += ["", f"## Ratio to {ref} per iteration (same run)", "",
+              "| solver | " + " | ".join(f"N = {round(1 / d)}" for d in dts) + " |", "|---|" + "---|" * len(dts)]
+    ratio_at = {}
+    for lab in labels:
+        cells = []
+        for dt in dts:
+            a = median([v["per_iter_s"] for (la, d, _), v in inst.items() if la == lab and d == dt])
+            b = median([v["per_iter_s"] for (la, d, _), v in inst.items() if la == ref and d == dt])
+            r = a / b if b and math.isfinite(a) and math.isfinite(b) else math.nan
+            ratio_at[(lab, round(1 / dt))] = r
+            cells.append("—" if not math.isfinite(r) else f"{r:.2f}")
+        lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+    lines += ["", "## Time to solution, iterations, success (median over instances; all time steps)", "",
+              "| solver | time to solution [s] | iterations | success | solver converged |", "|---|---|---|---|---|"]
+    for lab in labels:
+        vs = [v for (la, _, _), v in inst.items() if la == lab]
+        lines.append(f"| {lab} | {median([v['solve_s'] for v in vs]):.4f} | {median([v['iterations'] for v in vs]):.0f} | "
+                     f"{sum(v['success'] for v in vs)}/{len(vs)} | {sum(v['status'] == 'converged' for v in vs)}/{len(vs)} |")
+    lines += ["", "## IDDP iteration breakdown [ms per iteration] (median over instances)", "",
+              "| entry | N | derivatives | backward pass | linear rollout | line search | other | total |",
+              "|---|---|---|---|---|---|---|---|"]
+    for lab in labels:
+        if not lab.startswith("iddp"):
+            continue
+        for dt in dts:
+            vs = [v for (la, d, _), v in inst.items() if la == lab and d == dt]
+            ph = {p: median([v["phases"].get(p, math.nan) for v in vs]) for p in PHASES}
+            tot = median([v["per_iter_s"] for v in vs])
+            other = tot - sum(x for x in ph.values() if math.isfinite(x))
+            lines.append(f"| {lab} | {round(1 / dt)} | " + " | ".join(ms(ph[p]) for p in PHASES) + f" | {ms(other)} | {ms(tot)} |")
+    lines += ["", "## Scaling with N (UR5 seed 0, T = 1 s)", "", "| solver | " + " | ".join(
+        f"N = {n}" for n, _ in next(iter(scal.values()))) + " | log-log slope |", "|---|" + "---|" * (len(next(iter(scal.values()))) + 1)]
+    for lab, pts in scal.items():
+        lines.append(f"| {lab} | " + " | ".join(ms(t) for _, t in pts) + f" | {loglog_slope(pts):.3f} |")
+    for lab, pts in scal.items():
+        lines.append(f"\nslope {lab}: {loglog_slope(pts):.3f}")
+    if solo:
+        lines += ["", "## Solo tasks (IDDP, constrained variational integrator)", "",
+                  "| task | dt | status | iterations | time per iteration [ms] | time to solution [s] |", "|---|---|---|---|---|---|"]
+        for s in solo:
+            lines.append(f"| {s['problem']} | {s['dt']} | {s['status']} | {s['iterations']} | {ms(s['per_iter_s'])} | {s['solve_s']:.3f} |")
+    lines += ["", "## Performance profile", "",
+              f"Fraction of the {prof['n_instances']} instances (every solver run on them) solved — success: "
+              "converged *and* hard constraints met to the task tolerance — within τ × the best time "
+              "to solution: `paper/figures/bench_profile.png`. Penalty solvers (Crocoddyl) never meet the "
+              "waypoints to tolerance, so they solve none.", ""]
+    for lab in labels:
+        r = prof["ratios"][lab]
+        n = max(prof["n_instances"], 1)
+        lines.append(f"* {lab}: solved {len(r)}/{prof['n_instances']}, fastest on "
+                     f"{sum(1 for x in r if x == 1.0)}, within 2× best on {sum(1 for x in r if x <= 2)} "
+                     f"({sum(1 for x in r if x <= 2) / n:.0%})")
+    lines += ["", "## Headline", ""]
+    for lab in ("iddp_euler", "iddp_variational"):
+        if (lab, 100) in ratio_at:
+            name = {"iddp_euler": "IDDP-Euler", "iddp_variational": "IDDP-variational"}[lab]
+            lines.append(f"per-iteration ratio {name} / Crocoddyl-FDDP-Euler at N=100: {ratio_at[(lab, 100)]:.3f}")
+            lines.append("")
+    lines += ["Figures: " + ", ".join(f"`paper/figures/{f}`" for f in files), ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", type=Path, default=ROOT / "paper" / "BENCH.md")
+    ap.add_argument("--figures", type=Path, default=ROOT / "paper" / "figures")
+    ap.add_argument("--config", type=Path, default=CONFIG)
+    args = ap.parse_args(argv)
+    cfg = OmegaConf.to_container(OmegaConf.load(args.config), resolve=True)["bench"]
+    Ns = cfg["scaling"]["N"]
+    if args.quick:
+        q = cfg["quick"]
+        cfg.update(seeds=q["seeds"], dts=q["dts"], repeats=q["repeats"])
+        Ns = q["scaling_N"]
+    t0 = time.perf_counter()
+
+    def log(msg: str) -> None:
+        print(f"[bench {time.perf_counter() - t0:7.1f}s] {msg}", flush=True)
+
+    entries = {lab: (plugin("solver", e["solver"], e.get("options")), plugin("integrator", e["integrator"]))
+               for lab, e in cfg["entries"].items()}
+    labels, ref = list(entries), cfg["reference"]
+    if ref not in entries:
+        raise SystemExit(f"bench.reference={ref!r} is not one of bench.entries: {labels}")
+    rows = run_grid(cfg, entries, log)
+    inst = per_instance(rows)
+    scal = scaling(cfg, entries, Ns, log)
+    solo = []
+    for s in cfg.get("solo", []):
+        spec = problem(s["problem"])
+        iddp = plugin("solver", "iddp", {"compile": False})
+        m = measure(iddp, spec, plugin("integrator", s["integrator"]), s["dt"])
+        solo.append({**s, **m})
+        log(f"solo {s['problem']}: {m['status']} in {m['iterations']} iterations")
+    prof = performance_profile(inst, labels)
+    files = plots(scal, prof, inst, labels, args.figures)
+    text = report(cfg, inst, scal, prof, solo, labels, ref, time.perf_counter() - t0, files)
+    args.out.write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
