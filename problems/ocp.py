@@ -130,7 +130,8 @@ class BufferedFunction:
     Converting a CasADi DM result to NumPy costs ~100 ns per entry, several times
     the evaluation itself for the derivative blobs; binding NumPy memory avoids it.
     Inputs may be given stage-major (``(N, n)`` C-order), which is the column-major
-    layout of CasADi's ``(n, N)`` mapped inputs; the output is ``(N, n_out)``.
+    layout of CasADi's ``(n, N)`` mapped inputs; each output comes back as a fresh
+    ``(N, nnz/N)`` array (fresh: results outlive the next call).
     """
 
     def __init__(self, fn: ca.Function, n_cols: int = 1):
@@ -140,16 +141,22 @@ class BufferedFunction:
         for i, a in enumerate(self.ins):
             if a.size:  # an empty input (no parameters) has nothing to bind
                 self.buf.set_arg(i, memoryview(a))
-        self.out_shape = (n_cols, fn.nnz_out(0) // n_cols)
+        self.out_shapes = [(n_cols, fn.nnz_out(i) // n_cols) for i in range(fn.n_out())]
 
-    def __call__(self, *args) -> np.ndarray:
+    def call_all(self, *args) -> list[np.ndarray]:
         for dst, src in zip(self.ins, args):
             dst[:] = np.ravel(src)
-        out = np.empty(self.out_shape[0] * self.out_shape[1])  # fresh: results outlive the next call
-        if out.size:
-            self.buf.set_res(0, memoryview(out))
+        outs = []
+        for i, shape in enumerate(self.out_shapes):
+            out = np.empty(shape)
+            if out.size:
+                self.buf.set_res(i, memoryview(out.reshape(-1)))
+            outs.append(out)
         self.trigger()
-        return out.reshape(self.out_shape)
+        return outs
+
+    def __call__(self, *args) -> np.ndarray:
+        return self.call_all(*args)[0]
 
 
 class _BatchedValues:
@@ -195,8 +202,11 @@ class _BatchedDerivatives:
         for exact in (True, False):
             tag = "exact" if exact else "gn"
             Hz = ca.hessian(le + ca.dot(lam, ce) if exact else le, z)[0]
-            out = ca.substitute(ca.vertcat(le, gl[:ndx + nu], ce, ca.vec(Jc.T), ca.vec(Hz)), z, ca.DM.zeros(z.shape))
-            self.stage[exact] = (ca.Function(f"stage_der_{tag}", [x, u, y, p, lam], [ca.densify(out)]), ocp.N)
+            # one output per quantity: each lands in its own contiguous array (views, no copies)
+            outs = [le, gl[:ndx], gl[ndx:ndx + nu], ce, ca.vec(Jc[:, :ndx].T), ca.vec(Jc[:, ndx:ndx + nu].T),
+                    ca.vec(Jc[:, ndx + nu:].T), ca.vec(Hz)]
+            outs = [ca.densify(o) for o in ca.substitute(outs, [z], [ca.DM.zeros(z.shape)])]
+            self.stage[exact] = (ca.Function(f"stage_der_{tag}", [x, u, y, p, lam], outs), ocp.N)
             HT = ca.hessian(hT + ca.dot(lamT, cTe) if exact else hT, dx)[0]
             outT = ca.vertcat(hT, ca.gradient(hT, dx), cTe, ca.vec(ca.jacobian(cTe, dx).T), ca.vec(HT))
             outT = ca.substitute(outT, dx, ca.DM.zeros(ndx))
@@ -217,18 +227,13 @@ class _BatchedDerivatives:
         N = self.ocp.N
         stage, term = self._functions(bool(exact_hessian))
         xs, us = np.asarray(xs, float), np.asarray(us, float)
-        blob = stage(xs[:-1], us, xs[1:], self.P, lams)
+        l, lx, lu, c, Cx, Cu, Cy, H = stage.call_all(xs[:-1], us, xs[1:], self.P, lams)
         nz = 2 * ndx + nu
-        sizes = [1, ndx, nu, nc, nc * nz, nz * nz]
-        l, lx, lu, c, J, H = np.split(blob, np.cumsum(sizes)[:-1], axis=1)
-        J = J.reshape(N, nc, nz)
         tb = term(xs[-1], self.pT, lamT).ravel()
         tsizes = [1, ndx, nT, nT * ndx, ndx * ndx]
         hT, hx, cT, CT, hxx = np.split(tb, np.cumsum(tsizes)[:-1])
         return StageDerivatives(
-            costs=l[:, 0].copy(), c=c.copy(), terminal_cost=float(hT[0]), cT=cT.copy(),
-            lx=lx.copy(), lu=lu.copy(),
-            Cx=np.ascontiguousarray(J[:, :, :ndx]), Cu=np.ascontiguousarray(J[:, :, ndx:ndx + nu]),
-            Cy=np.ascontiguousarray(J[:, :, ndx + nu:]), H=H.reshape(N, nz, nz).copy(),
+            costs=l[:, 0], c=c, terminal_cost=float(hT[0]), cT=cT.copy(), lx=lx, lu=lu,
+            Cx=Cx.reshape(N, nc, ndx), Cu=Cu.reshape(N, nc, nu), Cy=Cy.reshape(N, nc, ndx), H=H.reshape(N, nz, nz),
             hx=hx.copy(), hxx=hxx.reshape(ndx, ndx).copy(), CT=CT.reshape(nT, ndx).copy(),
         )

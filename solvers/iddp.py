@@ -24,6 +24,7 @@ import numpy as np
 from problems.ocp import OCP, StageDerivatives
 from solvers.base import Solver
 from solvers.bcl import bcl_initial, bcl_update
+from solvers.iddp_kernels import constraint_directional, lagrangian_gradient_inf
 from solvers.result import Result
 
 
@@ -221,12 +222,10 @@ def merit_slope(d: StageDerivatives, dxs, dus, lam_k, lamT_k, mu, lams=None, lam
         r, rT = mu * d.c - (lams - lam_k), mu * d.cT - (lamT - lamT_k)
         pi, piT = pi + r, piT + rT
         dual_term = -(float(np.sum(r * dlams)) + float(rT @ dlamT)) / mu
-    s = np.sum(d.lx * dxs[:-1]) + np.sum(d.lu * dus)
-    Cdz = (np.einsum("tcx,tx->tc", d.Cx, dxs[:-1]) + np.einsum("tcu,tu->tc", d.Cu, dus)
-           + np.einsum("tcx,tx->tc", d.Cy, dxs[1:]))
-    s += np.sum(pi * Cdz)
-    s += (d.hx + d.CT.T @ piT) @ dxs[-1]
-    return float(s) + dual_term
+    s = float(np.vdot(d.lx, dxs[:-1]) + np.vdot(d.lu, dus))
+    s += constraint_directional(d.Cx, d.Cu, d.Cy, np.ascontiguousarray(pi), dxs, dus)
+    s += float((d.hx + d.CT.T @ piT) @ dxs[-1])
+    return s + dual_term
 
 
 _BACKENDS = {"numpy": (backward_pass, linear_rollout), "numba": (backward_pass_compiled, linear_rollout_compiled)}
@@ -266,9 +265,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             lh, lhT = lams, lamT
         with clock("derivatives"):
             d = ocp.derivatives(xs, us, lh, lhT, opt.exact_hessian)
-        grad_x, grad_u = lagrangian_gradient(d, lams, lamT)
         primal = _inf(d.c, d.cT, dx0)
-        dual = _inf(grad_x, grad_u)
+        dual = lagrangian_gradient_inf(d.lx, d.lu, d.Cx, d.Cu, d.Cy, d.hx, d.CT, lams, lamT)
         if not (math.isfinite(primal) and math.isfinite(dual)):
             status, message = "diverged", f"non-finite residuals at iteration {it}"
             break
@@ -287,7 +285,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             break
         pd = opt.merit == "pdal"
         v0 = merit(d, lam_k, lamT_k, bcl.mu, *((lams, lamT) if pd else ()))
-        alpha, bp = None, None
+        alpha, bp, x_next = None, None, None
         while rho <= opt.rho_max:
             with clock("backward_pass"):
                 bp = backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
@@ -299,14 +297,14 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             duals = (lams, lamT, dlams, dlamT) if pd else None
             slope = merit_slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, *(duals or ()))
             with clock("line_search"):
-                alpha = _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
+                alpha, x_next = _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             if alpha is not None:
                 break
             rho *= opt.rho_increase
         if alpha is None:
             status, message = "diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {it}"
             break
-        xs = ocp.space.integrate(xs, alpha * dxs)
+        xs = x_next  # the accepted trial point: xs ⊕ α δx
         us = us + alpha * dus
         lams = lams + alpha * dlams
         lamT = lamT + alpha * dlamT
@@ -344,8 +342,9 @@ class _PhaseClock:
             self.totals[phase] = self.totals.get(phase, 0.0) + time.perf_counter() - t0
 
 
-def _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
-    """Backtracking on the merit (eq. 23); None when no step in [alpha_min, 1] decreases it enough."""
+def _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, mu, opt):
+    """Backtracking on the merit (eq. 23): (α, xs ⊕ αδx), or (None, None) when no step in
+    [alpha_min, 1] decreases it enough."""
     alpha = 1.0
     slack = 1e-13 * max(1.0, abs(v0))  # round-off floor: near the solution the merit is flat
     while alpha >= opt.alpha_min:
@@ -357,9 +356,9 @@ def _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, mu, opt) -> 
             lams, lamT, dlams, dlamT = duals
             val = merit(vt, lam_k, lamT_k, mu, lams + alpha * dlams, lamT + alpha * dlamT)
         if math.isfinite(val) and val <= v0 + opt.armijo_c1 * alpha * min(slope, 0.0) + slack:
-            return alpha
+            return alpha, xt
         alpha *= opt.ls_beta
-    return None
+    return None, None
 
 
 

@@ -229,3 +229,51 @@ def linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dl
         for q in range(ndx):
             s += XiT[i, q] * dxs[N, q]
         dlamT[i] = s
+
+
+@njit(cache=True, fastmath=False)
+def constraint_directional(Cx, Cu, Cy, w, dxs, dus):
+    """Σ_t w_tᵀ (C_x δx_t + C_u δu_t + C_y δx_{t+1}): the constraint part of a merit slope."""
+    N, nc, ndx = Cx.shape
+    nu = Cu.shape[2]
+    total = 0.0
+    for t in range(N):
+        for i in range(nc):
+            wi = w[t, i]
+            if wi == 0.0:
+                continue
+            s = 0.0
+            for j in range(ndx):
+                s += Cx[t, i, j] * dxs[t, j] + Cy[t, i, j] * dxs[t + 1, j]
+            for j in range(nu):
+                s += Cu[t, i, j] * dus[t, j]
+            total += wi * s
+    return total
+
+
+@njit(cache=True, fastmath=False)
+def lagrangian_gradient_inf(lx, lu, Cx, Cu, Cy, hx, CT, lams, lamT):
+    """‖∇_{x_1..x_N, u} L‖∞ without forming the gradient arrays."""
+    N, nc, ndx = Cx.shape
+    nu = Cu.shape[2]
+    worst = 0.0
+    for t in range(N):
+        for j in range(nu):
+            s = lu[t, j]
+            for i in range(nc):
+                s += Cu[t, i, j] * lams[t, i]
+            worst = max(worst, abs(s))
+        for j in range(ndx):  # ∇_{x_{t+1}} L = C_y(t)ᵀλ_t + [C_x(t+1)ᵀλ_{t+1} + ℓ_x(t+1) | terminal]
+            s = 0.0
+            for i in range(nc):
+                s += Cy[t, i, j] * lams[t, i]
+            if t + 1 < N:
+                s += lx[t + 1, j]
+                for i in range(nc):
+                    s += Cx[t + 1, i, j] * lams[t + 1, i]
+            else:
+                s += hx[j]
+                for i in range(CT.shape[0]):
+                    s += CT[i, j] * lamT[i]
+            worst = max(worst, abs(s))
+    return worst

@@ -26,6 +26,22 @@ def test_kernel_matches_reference_on_one_backward_pass():
         np.testing.assert_allclose(f, r, rtol=1e-12, atol=1e-12)
 
 
+def test_residual_kernels_match_numpy():
+    data = random_lq(seed=2, nx=4, nu=2, N=6, ng=2, nT=2, path_stages=(2, 4))
+    ocp = lq_ocp(data)
+    rng = np.random.default_rng(1)
+    xs, us = rng.standard_normal((ocp.N + 1, 4)), rng.standard_normal((ocp.N, 2))
+    lams, lamT = rng.standard_normal((ocp.N, ocp.nc)), rng.standard_normal(ocp.nT)
+    d = ocp.derivatives(xs, us, lams, lamT)
+    gx, gu = iddp.lagrangian_gradient(d, lams, lamT)
+    assert iddp.lagrangian_gradient_inf(d.lx, d.lu, d.Cx, d.Cu, d.Cy, d.hx, d.CT, lams, lamT) == pytest.approx(
+        max(np.abs(gx).max(), np.abs(gu).max()), rel=1e-14)
+    dxs, dus = rng.standard_normal(xs.shape), rng.standard_normal(us.shape)
+    ref = np.sum(lams * (np.einsum("tcx,tx->tc", d.Cx, dxs[:-1]) + np.einsum("tcu,tu->tc", d.Cu, dus)
+                         + np.einsum("tcx,tx->tc", d.Cy, dxs[1:])))
+    assert iddp.constraint_directional(d.Cx, d.Cu, d.Cy, lams, dxs, dus) == pytest.approx(ref, rel=1e-13)
+
+
 def test_inertia_failure_is_reported_by_both():
     data = random_lq(seed=1)
     ocp = lq_ocp(data)
