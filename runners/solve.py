@@ -11,6 +11,14 @@ with `runners.metrics.evaluate`, and write ``record.json`` (+ ``trajectory.npz``
 atomically into the Hydra run directory and the records cache. A solver that
 raises still produces a record (``status: error``) and the process exits 0, so
 a sweep goes on.
+
+Optional physical check and visualization (``replay=mujoco``, ``viz=rerun``):
+``replay=mujoco`` plays the solution back in MuJoCo at 1 ms (`runners.replay`), with the
+solver's feedback gains and feedforward-only, and adds both metric sets to the record under
+``replay``; a cached record without them is recomputed (the gains are not cached).
+``viz=rerun`` writes ``trajectory.rrd`` next to the record in the run directory
+(`runners.rerun_log`; open it with ``python -m runners.view <run dir>``). A failure of either
+is reported in the record / on stderr and never turns the run into an error.
 """
 from __future__ import annotations
 
@@ -23,6 +31,7 @@ from numbers import Real
 from pathlib import Path
 
 import hydra
+import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
@@ -32,7 +41,10 @@ from runners import records
 from runners.metrics import evaluate
 
 #: top-level keys that change how a run is executed or reported, not what is computed
-_RUNTIME_KEYS = {"problem", "integrator", "solver", "dt", "seed", "force", "records_dir", "verbose", "print_every"}
+_RUNTIME_KEYS = {"problem", "integrator", "solver", "method", "experiment", "dt", "seed", "force", "records_dir",
+                 "verbose", "print_every", "replay", "viz"}
+#: allowed values of the optional post-processing keys
+REPLAY_CHOICES, VIZ_CHOICES = ("none", "mujoco"), ("none", "rerun")
 
 
 class ConfigError(Exception):
@@ -57,7 +69,16 @@ def _validate_scalars(cfg: DictConfig) -> tuple[float, int]:
     for key in ("verbose", "force"):
         if not isinstance(cfg.get(key), bool):
             raise ConfigError(f"{key} must be true or false, got {cfg.get(key)!r}")
+    for key, allowed in (("replay", REPLAY_CHOICES), ("viz", VIZ_CHOICES)):
+        if _choice(cfg, key) not in allowed:
+            raise ConfigError(f"{key} must be one of {list(allowed)}, got {cfg.get(key)!r}")
     return float(dt), int(seed)
+
+
+def _choice(cfg: DictConfig, key: str) -> str:
+    """``replay`` / ``viz`` value (absent or null = ``none``)."""
+    value = cfg.get(key)
+    return "none" if value is None else str(value)
 
 
 def _check_horizon(T, dt: float) -> int:
@@ -174,6 +195,10 @@ def run(cfg: DictConfig) -> dict:
         except records.RecordError as e:
             print(f"[warning] ignoring invalid cached record: {e}", file=sys.stderr)
             cached = None
+        if cached is not None and _choice(cfg, "replay") != "none" and "replay" not in cached \
+                and cached["status"] != "error":
+            print("cached record has no replay metrics: solving again (replay needs the feedback gains)")
+            cached = None
         if cached is not None and cached["status"] != "error":
             print(f"cached: {cached_json}")
             run_dir.mkdir(parents=True, exist_ok=True)
@@ -181,6 +206,9 @@ def run(cfg: DictConfig) -> dict:
                 shutil.copyfile(cached_npz, run_dir / "trajectory.npz")
             records.write_record(run_dir / "record.json", cached)
             print(_summary(cached, cached=True))
+            if _choice(cfg, "viz") == "rerun" and cached_npz.exists():
+                with np.load(cached_npz) as z:
+                    _visualize(spec, dt, cached, z["xs"], z["us"], run_dir)
             return cached
 
     verbose, every = bool(cfg.verbose), int(cfg.print_every)
@@ -214,9 +242,38 @@ def run(cfg: DictConfig) -> dict:
             rec.update(status="error", success=False,
                        message=f"evaluation of the returned trajectory failed (solver status {result.status!r}): "
                                + _error_message(exc))
+    sims = None
+    if result is not None and _choice(cfg, "replay") == "mujoco":
+        rec["replay"], sims = _replay(spec, integrator, dt, result)
     rec["wall_time_s"] = wall
     rec["time_per_iter_s"] = wall / max(int(rec["iterations"]), 1)
-    return _finish(rec, result, cache_dir, run_dir)
+    out = _finish(rec, result, cache_dir, run_dir)
+    if result is not None and _choice(cfg, "viz") == "rerun":
+        _visualize(spec, dt, out, result.xs, result.us, run_dir, sims)
+    return out
+
+
+def _replay(spec, integrator, dt: float, result) -> tuple[dict, dict | None]:
+    """MuJoCo replay metrics (with the solver's feedback and feedforward-only) for the record."""
+    try:
+        from runners.replay import replay_record
+
+        return replay_record(spec, integrator, dt, result)
+    except Exception as exc:  # noqa: BLE001 — a failed physical check never fails the run
+        print(f"[warning] MuJoCo replay failed: {exc}", file=sys.stderr)
+        return {"engine": "mujoco", "error": _error_message(exc)}, None
+
+
+def _visualize(spec, dt: float, rec: dict, xs, us, run_dir: Path, sims: dict | None = None) -> None:
+    """``trajectory.rrd`` in the run directory (a failure is a warning)."""
+    try:
+        from runners.rerun_log import write_rrd
+
+        path = write_rrd(run_dir / "trajectory.rrd", spec, xs, us, dt, trace=rec.get("trace"),
+                         title=rec.get("run_name", spec.name), replay=sims)
+        print(f"rerun recording: {path} (open with: python -m runners.view {run_dir})")
+    except Exception as exc:  # noqa: BLE001
+        print(f"[warning] writing the Rerun recording failed: {exc}", file=sys.stderr)
 
 
 def _finish(rec: dict, result, cache_dir: Path, run_dir: Path) -> dict:
