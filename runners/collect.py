@@ -26,7 +26,7 @@ from runners import records
 CONFIG_COLUMNS = ("problem", "integrator", "solver", "dt", "seed", "N")
 METRIC_COLUMNS = ("status", "success", "solver_converged", "iterations", "cost", "max_constraint_violation",
                   "max_dynamics_defect", "initial_state_defect", "energy_residual", "final_joint_speed",
-                  "wall_time_s", "time_per_iter_s")
+                  "wall_time_s", "solve_time_s", "time_per_iter_s")
 PROVENANCE_COLUMNS = ("date", "git_sha", "code_version", "hostname", "cpu")
 COLUMNS = ("key", "config_key", "run_name", *CONFIG_COLUMNS, *METRIC_COLUMNS, "n_trace", "message",
            *PROVENANCE_COLUMNS)
@@ -34,7 +34,8 @@ _DTYPES = {
     "dt": "float64", "seed": "int64", "N": "Int64", "iterations": "int64", "n_trace": "int64",
     "success": "bool", "solver_converged": "bool",
     **{c: "float64" for c in ("cost", "max_constraint_violation", "max_dynamics_defect", "initial_state_defect",
-                              "energy_residual", "final_joint_speed", "wall_time_s", "time_per_iter_s")},
+                              "energy_residual", "final_joint_speed", "wall_time_s", "solve_time_s",
+                              "time_per_iter_s")},
 }
 DEFAULT_RECORDS = records.ROOT / "results" / "records"
 DEFAULT_OUT = records.ROOT / "results" / "runs.parquet"
@@ -49,7 +50,7 @@ def record_row(rec: dict) -> dict:
     cfg, prov = rec["config"], rec["provenance"]
     row = {"key": rec["key"], "config_key": config_key(cfg), "run_name": rec["run_name"]}
     row.update({c: cfg[c] for c in CONFIG_COLUMNS})
-    row.update({c: rec[c] for c in METRIC_COLUMNS})
+    row.update({c: rec.get(c) for c in METRIC_COLUMNS})  # older records may lack newer metrics
     row["n_trace"] = len(rec["trace"])
     row["message"] = rec["message"]
     row.update({c: prov.get(c) for c in PROVENANCE_COLUMNS})

@@ -165,7 +165,7 @@ def run(cfg: DictConfig) -> dict:
     cache_dir = Path(str(cfg.records_dir))
     rec = {"run_name": name, "constraint_errors": {}, "cost": None, "max_constraint_violation": None,
            "max_dynamics_defect": None, "initial_state_defect": None, "energy_residual": None,
-           "final_joint_speed": None, "wall_time_s": None, "time_per_iter_s": None, "trace": [], "iterations": 0}
+           "final_joint_speed": None, "wall_time_s": None, "solve_time_s": None, "time_per_iter_s": None, "trace": [], "iterations": 0}
 
     def config() -> dict:
         return {**choices, "dt": dt, "seed": seed, "N": N, "options": options}
@@ -245,8 +245,11 @@ def run(cfg: DictConfig) -> dict:
     sims = None
     if result is not None and _choice(cfg, "replay") == "mujoco":
         rec["replay"], sims = _replay(spec, integrator, dt, result)
+    # wall: the whole plug-in call (transcription, code loading, solve); solve: the iterations only,
+    # as each plug-in times its own solve call — the number to compare solvers by
     rec["wall_time_s"] = wall
-    rec["time_per_iter_s"] = wall / max(int(rec["iterations"]), 1)
+    rec["solve_time_s"] = float(result.timings.get("solve", wall)) if result is not None else wall
+    rec["time_per_iter_s"] = rec["solve_time_s"] / max(int(rec["iterations"]), 1)
     out = _finish(rec, result, cache_dir, run_dir)
     if result is not None and _choice(cfg, "viz") == "rerun":
         _visualize(spec, dt, out, result.xs, result.us, run_dir, sims)
