@@ -37,9 +37,10 @@ Crocoddyl sign convention ``u⁺ = u − αk − K(x⁺ ⊖ x)``:
   ``F(x, u, y) = 0`` for ``y`` by Newton–Raphson at every stage
   (`integrators.simulate.NewtonStepper`, warm-started at the linear prediction
   ``x_{t+1} ⊕ (f̄ + f_x δx + f_u δu)``, retried once from the constant-velocity
-  prediction). A Newton failure (or a non-finite value) rejects that trial step length; failures are counted per iteration in the trace and in
-  total in the result message. FDDP keeps the gaps open by ``(1 − α)``
-  (``x⁺_t = φ(·) ⊕ (α − 1) f̄_t``), DDP closes them (pure rollout from ``x̄_0``);
+  prediction). A Newton failure (or a non-finite value) rejects that trial step length;
+  failures are counted per iteration in the trace and in total in the result message.
+  FDDP keeps the gaps open by ``(1 − α)`` (``x⁺_t = φ(·) ⊕ (α − 1) f̄_t``), DDP closes them
+  (pure rollout from ``x̄_0``);
 * line search over ``α ∈ {1, ½, …, 2^{1−n_alphas}}`` on the cost, accepting when
   ``ΔV > th_acceptstep·ΔV_exp`` (FDDP: Crocoddyl's expected improvement with gaps,
   ``ΔV_exp = α(d₁ + ½αd₂)``; an ascent prediction is accepted when
@@ -93,7 +94,8 @@ class DDPOptions:
     th_acceptnegstep: float = 2.0  #: FDDP: ratio accepting a step whose prediction is an ascent
     th_grad: float = 1e-12  #: |d₁| below this accepts any descent step (flat model)
     n_alphas: int = 10  #: line search α = 2^-i, i < n_alphas
-    hessian: str = "residual"  #: cost Hessian: residual (Gauss–Newton 2JᵀJ of the cost residuals, Crocoddyl's) | cost (the OCP's exact ℓ'')
+    #: cost Hessian: residual (Gauss–Newton 2JᵀJ of the cost residuals, Crocoddyl's) | cost (exact ℓ'')
+    hessian: str = "residual"
     newton_tol: float = 1e-10  #: implicit integrators: ‖F‖∞ tolerance of the per-stage Newton solve
     newton_max_iter: int = 50  #: implicit integrators: Newton iterations per stage (per attempt)
     backend: str = "numba"  #: backward pass: numba (compiled loops) | numpy (reference)

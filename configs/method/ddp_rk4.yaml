@@ -1,0 +1,7 @@
+# @package _global_
+# Our penalty-based FDDP (solvers/ddp.py, Crocoddyl's algorithm on the shared OCP) + the rk4 integrator.
+# A method is a (solver, integrator) pair; `method=ddp_rk4` is the same run as
+# `solver=ddp integrator=rk4` (same record key: the method name is not part of it).
+defaults:
+  - override /solver: ddp
+  - override /integrator: rk4

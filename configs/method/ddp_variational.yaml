@@ -1,0 +1,8 @@
+# @package _global_
+# Our penalty-based FDDP (solvers/ddp.py, Crocoddyl's algorithm on the shared OCP) + the variational integrator
+# (implicit: the rollout solves F(x, u, y) = 0 for y by Newton-Raphson at every stage).
+# A method is a (solver, integrator) pair; `method=ddp_variational` is the same run as
+# `solver=ddp integrator=variational` (same record key: the method name is not part of it).
+defaults:
+  - override /solver: ddp
+  - override /integrator: variational
