@@ -84,7 +84,8 @@ def test_record_has_every_key_with_its_type(first_run):
     assert set(rec["constraint_errors"]) == {"upright", "at_rest"}
     assert rec["max_constraint_violation"] == max(rec["constraint_errors"].values())
     assert rec["max_constraint_violation"] > 1.0  # two iterations do not swing the acrobot up
-    assert rec["time_per_iter_s"] == pytest.approx(rec["wall_time_s"] / 2)
+    assert 0 < rec["solve_time_s"] <= rec["wall_time_s"]
+    assert rec["time_per_iter_s"] == pytest.approx(rec["solve_time_s"] / 2)
     assert 0 < rec["wall_time_s"] < 60
     assert len(rec["trace"]) == 3  # 2 steps + the final evaluation
     for entry in rec["trace"]:
