@@ -112,10 +112,18 @@ def scaling(cfg: dict, entries: dict, Ns: list[int], log) -> dict:
     return out
 
 
-def loglog_slope(pts) -> float:
+def loglog_slope(pts, n_min: int = 0) -> float:
+    """Least-squares slope of log(time per iteration) vs log N, over N ≥ n_min."""
+    pts = [p for p in pts if p[0] >= n_min]
     x = np.log([p[0] for p in pts])
     y = np.log([p[1] for p in pts])
     return float(np.polyfit(x, y, 1)[0])
+
+
+def linear_fit(pts) -> tuple[float, float]:
+    """time per iteration ≈ a + b·N: (a fixed per-iteration cost [s], b per-stage cost [s])."""
+    b, a = np.polyfit([p[0] for p in pts], [p[1] for p in pts], 1)
+    return float(a), float(b)
 
 
 def performance_profile(inst: dict, labels: list[str]) -> dict:
@@ -259,12 +267,18 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files) -> str:
             tot = median([v["per_iter_s"] for v in vs])
             other = tot - sum(x for x in ph.values() if math.isfinite(x))
             lines.append(f"| {lab} | {round(1 / dt)} | " + " | ".join(ms(ph[p]) for p in PHASES) + f" | {ms(other)} | {ms(tot)} |")
-    lines += ["", "## Scaling with N (UR5 seed 0, T = 1 s)", "", "| solver | " + " | ".join(
-        f"N = {n}" for n, _ in next(iter(scal.values()))) + " | log-log slope |", "|---|" + "---|" * (len(next(iter(scal.values()))) + 1)]
+    first = next(iter(scal.values()))
+    lines += ["", "## Scaling with N (UR5 seed 0, T = 1 s) [ms per iteration]", "", "| solver | " + " | ".join(
+        f"N = {n}" for n, _ in first) + " | log-log slope, all N | slope, N ≥ 100 | fixed + per-stage cost |",
+        "|---|" + "---|" * (len(first) + 3)]
     for lab, pts in scal.items():
-        lines.append(f"| {lab} | " + " | ".join(ms(t) for _, t in pts) + f" | {loglog_slope(pts):.3f} |")
+        a, b = linear_fit(pts)
+        lines.append(f"| {lab} | " + " | ".join(ms(t) for _, t in pts) + f" | {loglog_slope(pts):.3f} | "
+                     f"{loglog_slope(pts, 100):.3f} | {a * 1e3:.3f} ms + {b * 1e6:.1f} µs · N |")
+    lines += ["", "A fixed per-iteration cost (Python-level work of the iteration, independent of N) bends the "
+              "log-log line at small N; the slope over N ≥ 100 is the asymptotic growth.", ""]
     for lab, pts in scal.items():
-        lines.append(f"\nslope {lab}: {loglog_slope(pts):.3f}")
+        lines.append(f"slope {lab}: {loglog_slope(pts):.3f} (all N), {loglog_slope(pts, 100):.3f} (N >= 100)")
     if solo:
         lines += ["", "## Solo tasks (IDDP, constrained variational integrator)", "",
                   "| task | dt | status | iterations | time per iteration [ms] | time to solution [s] |", "|---|---|---|---|---|---|"]

@@ -26,4 +26,4 @@ bench:
     seeds: [0, 1]
     dts: [0.01, 0.1]
     repeats: 2
-    scaling_N: [10, 100, 1000]
+    scaling_N: [10, 100, 300, 1000]
