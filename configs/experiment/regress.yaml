@@ -1,0 +1,17 @@
+# Convergence regression subset (`make regress`, run by `make test`): every axis once, fast.
+# Read by runners/regress.py, which runs each sweep below as one Hydra multirun of
+# runners.solve (always recomputed, into a temporary records dir) and compares the records
+# with results/baseline/regress.json. Not meant for `+experiment=regress` on runners.solve.
+regress:
+  # IDDP runs uncompiled here: the check is about iterates, not speed, and CI starts with no
+  # code-generation cache (Solo-8's derivatives take ~2 min to compile, its solve ~6 s in the VM)
+  sweeps:
+    - [problem=acrobot, method=iddp_variational, dt=0.1, solver.compile=false]
+    - [problem=ur5_waypoints, "method=iddp_euler,iddp_variational", "seed=0,1,2", "dt=0.05,0.1", solver.compile=false]
+    - [problem=ur5_waypoints, method=croco_euler, "seed=0,1,2", "dt=0.05,0.1"]
+    - [problem=solo8_bowing, method=iddp_variational_constrained, dt=0.02, solver.compile=false]
+  tolerances:
+    iterations_abs: 2        # iterations may grow by max(iterations_abs, ceil(iterations_rel * baseline))
+    iterations_rel: 0.10
+    cost_rel: 1.0e-6         # task cost may grow by at most this relative amount (successful runs)
+    constraint_default: 1.0e-6   # used when a record carries no problem.tolerance
