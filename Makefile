@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 STAMP   := .venv/.installed
 SHELL   := /bin/bash
 
-.PHONY: venv test unit run tables regress regress-update bench clean
+.PHONY: venv test unit run tables sweep collect regress regress-update bench gl clean
 
 venv: $(STAMP)
 
@@ -14,13 +14,65 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-## make test: unit tests (then, once wired, the convergence regression check)
+## make test: unit tests, then the convergence regression check against results/baseline/regress.json
 test: $(STAMP)
 	$(PY) -m pytest -q
+	$(PY) -m runners.regress
+
+## make regress: the convergence regression check alone (exit 1 on a regression)
+regress: $(STAMP)
+	$(PY) -m runners.regress
+
+## make regress-update: rerun the subset and rewrite the committed baseline (prints the diff)
+regress-update: $(STAMP)
+	$(PY) -m runners.regress --update
+
+## make bench: timings of every solver in one process -> paper/BENCH.md (QUICK=1: a first look)
+bench: $(STAMP)
+	$(PY) -m runners.bench $(if $(filter 1,$(QUICK)),--quick,)
+
+## offscreen GL for the MuJoCo filmstrips (Debian packages; best effort: figures fall back to
+## matplotlib stick figures without it)
+GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1
+gl:
+	@if dpkg -s $(GL_PACKAGES) >/dev/null 2>&1; then echo "offscreen GL: present"; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  (apt-get update -qq && apt-get install -y -qq $(GL_PACKAGES)) || echo "[warning] could not install $(GL_PACKAGES)"; \
+	else echo "[warning] offscreen GL missing ($(GL_PACKAGES)): motion figures use the matplotlib fallback"; fi
 
 ## make run: solve the default configuration (configs/config.yaml); pass ARGS='key=value ...'
 run: $(STAMP)
 	$(PY) -m runners.solve $(ARGS)
+
+## make tables: run every experiment whose records are not cached (table1 — which also feeds
+## Tables II and III —, figure1, figure2, peers), then collect, tables, figures and paper/REPORT.md.
+## QUICK=1: the ~2-minute subset (+experiment=quick and figure1). ARGS='...' is passed to every sweep
+## (e.g. ARGS='hydra.launcher.n_jobs=2' or ARGS='hydra/launcher=slurm').
+EXPERIMENTS ?= table1 figure1 figure2 figure5 peers
+ifeq ($(QUICK),1)
+EXPERIMENTS := quick figure1
+endif
+tables: $(STAMP) gl
+	@start=$$(date +%s); \
+	for e in $(EXPERIMENTS); do \
+	  echo "== make tables: experiment $$e"; \
+	  $(PY) -m runners.solve -m +experiment=$$e $(ARGS) \
+	    || echo "[warning] experiment $$e stopped (exit $$?): its missing runs show as 'not run'"; \
+	done; \
+	echo "== make tables: collect, tables, figures, report"; \
+	$(PY) -m runners.collect && $(PY) -m runners.tables > /dev/null && $(PY) -m runners.figures \
+	  && { $(PY) -m runners.motion_figures --paper || true; } \
+	  && $(PY) -m runners.report && cat paper/tables/table1.md; \
+	status=$$?; echo "make tables: $$(( $$(date +%s) - start )) s (experiments: $(EXPERIMENTS))"; exit $$status
+
+## make sweep ARGS='...': any Hydra multirun of runners.solve, e.g.
+##   make sweep ARGS="+experiment=table1 seed='range(20)' dt=0.01,0.025"
+sweep: $(STAMP)
+	$(PY) -m runners.solve -m $(ARGS)
+
+## make collect: gather results/records/*.json into results/runs.parquet
+collect: $(STAMP)
+	$(PY) -m runners.collect
 
 clean:
 	rm -rf outputs multirun results/records results/runs.parquet

@@ -56,7 +56,25 @@ def record_row(rec: dict) -> dict:
     row.update({c: prov.get(c) for c in PROVENANCE_COLUMNS})
     for term, err in sorted(rec["constraint_errors"].items()):
         row[f"constraint_error.{term}"] = err
+    row.update(replay_columns(rec.get("replay")))
     return row
+
+
+#: scalar replay metrics kept as columns: (column, variant, key in the replay record)
+REPLAY_COLUMNS = (("replay_waypoint_error", "feedback", "replay_waypoint_error"),
+                  ("replay_waypoint_error_ff", "feedforward", "replay_waypoint_error"),
+                  ("replay_tracking_error", "feedback", "replay_tracking_error"),
+                  ("replay_energy_residual", "feedback", "replay_energy_residual"),
+                  ("replay_foot_slip", "feedback", "replay_foot_slip"))
+
+
+def replay_columns(replay: dict | None) -> dict:
+    """The MuJoCo replay's headline numbers (NaN when the run was not replayed)."""
+    out = {}
+    for col, variant, key in REPLAY_COLUMNS:
+        v = ((replay or {}).get(variant) or {}).get(key)
+        out[col] = float(v) if isinstance(v, (int, float)) else float("nan")
+    return out
 
 
 def load_records(records_dir: str | Path = DEFAULT_RECORDS, latest_only: bool = True) -> pd.DataFrame:

@@ -42,11 +42,15 @@ LIFT = np.array([0.0, 0.0, 0.1])  # heading arrows are drawn this far above the 
 # -- loading ----------------------------------------------------------------------------------------
 
 def load_run(run_dir: str | Path):
-    """``(spec, xs, us, dt, record)`` from a run directory of `runners.solve`."""
+    """``(spec, xs, us, dt, record)`` from a run directory of `runners.solve`, or from a cached
+    record ``results/records/<key>.json`` (its trajectory is ``<key>.npz`` beside it)."""
     from hydra.utils import instantiate
 
     run_dir = Path(run_dir)
-    rec_path, npz_path = run_dir / "record.json", run_dir / "trajectory.npz"
+    if run_dir.suffix == ".json":
+        rec_path, npz_path = run_dir, run_dir.with_suffix(".npz")
+    else:
+        rec_path, npz_path = run_dir / "record.json", run_dir / "trajectory.npz"
     if not rec_path.is_file() or not npz_path.is_file():
         raise FileNotFoundError(f"{run_dir} must contain record.json and trajectory.npz (a runners.solve run directory)")
     record = json.loads(rec_path.read_text())
@@ -289,13 +293,47 @@ def filmstrip(spec, xs: np.ndarray, dt: float, out: str | Path, n_frames: int = 
     return used
 
 
+#: the runs behind the paper's motion figures: (problem, solver, integrator, dt, seed)
+PAPER_RUNS = (("ur5_waypoints", "iddp", "variational", 0.05, 0), ("solo8_bowing", "iddp", "variational_constrained", 0.02, 0),
+              ("solo12_spin", "iddp", "variational_constrained", 0.02, 0))
+
+
+def paper_figures(records_dir: Path) -> int:
+    """Figures 3–5 from the newest converged cached record of each of `PAPER_RUNS`."""
+    from runners.collect import load_records
+
+    df = load_records(records_dir)
+    missing = 0
+    for problem, solver, integrator, dt, seed in PAPER_RUNS:
+        sel = df[(df.problem == problem) & (df.solver == solver) & (df.integrator == integrator)
+                 & ((df.dt - dt).abs() < 1e-9) & (df.seed == seed) & (df.status == "converged")
+                 & ~df.run_name.str.contains(r"\[", regex=True)] if len(df) else df
+        if not len(sel):
+            print(f"[motion figures] no converged record of {problem}/{solver}/{integrator} dt={dt} seed={seed}: "
+                  f"{FIGURES[problem]} not regenerated", file=sys.stderr)
+            missing += 1
+            continue
+        row = sel.sort_values("date").iloc[-1]
+        spec, xs, _, run_dt, record = load_run(Path(records_dir) / f"{row['key']}.json")
+        used = filmstrip(spec, xs, run_dt, default_output(problem), title=f"{record['run_name']} ({record['status']})")
+        print(f"[motion figures] {FIGURES[problem]}: {record['run_name']} ({used})")
+    return 0 if not missing else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m runners.motion_figures", description=__doc__.split("\n\n")[0])
-    ap.add_argument("run_dir", help="a runners.solve run directory (record.json + trajectory.npz)")
+    ap.add_argument("run_dir", nargs="?", help="a runners.solve run directory (record.json + trajectory.npz) "
+                                               "or a cached record results/records/<key>.json")
+    ap.add_argument("--paper", action="store_true", help="figures 3-5 of paper/figures from the records cache")
+    ap.add_argument("--records", default=str(ROOT / "results" / "records"))
     ap.add_argument("--out", help="output PNG (default: paper/figures/<figure for the task>.png)")
     ap.add_argument("--frames", type=int, default=6, help="number of snapshots (default 6)")
     ap.add_argument("--renderer", choices=RENDERERS, default="auto")
     args = ap.parse_args(argv)
+    if args.paper:
+        return paper_figures(Path(args.records))
+    if not args.run_dir:
+        ap.error("give a run directory (or --paper)")
     try:
         spec, xs, _, dt, record = load_run(args.run_dir)
     except (FileNotFoundError, KeyError, json.JSONDecodeError) as e:

@@ -30,7 +30,11 @@ from solvers.result import STATUSES
 
 ROOT = Path(__file__).resolve().parent.parent
 #: source directories whose content is part of the code version
-SOURCE_DIRS = ("problems", "integrators", "solvers", "runners")
+#: the code that computes a record: problems, integrators, solvers, and the parts of runners/
+#: that solve, score and replay a run. Reporting code (tables, figures, report, progress,
+#: regress, bench) is deliberately left out: editing a table format must not invalidate the cache.
+SOURCE_DIRS = ("problems", "integrators", "solvers", "runners/solve.py", "runners/metrics.py", "runners/records.py",
+               "runners/replay.py", "runners/mujoco_model.py")
 #: packages whose versions go into every record's provenance
 PACKAGES = ("pin", "crocoddyl", "mim-solvers", "casadi", "numpy")
 
@@ -211,11 +215,12 @@ def git_sha(root: Path = ROOT) -> str | None:
 
 
 def source_hash(root: Path = ROOT, dirs: tuple[str, ...] = SOURCE_DIRS) -> str:
-    """sha256 over (relative path, content) of every ``*.py`` under ``dirs``."""
+    """sha256 over (relative path, content) of every ``*.py`` under ``dirs`` (folders or files)."""
     h = hashlib.sha256()
     root = Path(root)
     for d in dirs:
-        for f in sorted((root / d).rglob("*.py")):
+        files = [root / d] if (root / d).is_file() else sorted((root / d).rglob("*.py"))
+        for f in files:
             if "__pycache__" in f.parts:
                 continue
             h.update(f.relative_to(root).as_posix().encode() + b"\0")

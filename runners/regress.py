@@ -175,11 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     better = [r for r in rows if r.verdict == "improvement"]
     print(f"\n{len(now)} runs, {len(bad)} regressions, {len(better)} improvements "
           f"(baseline made with {base.get('made_with', {}).get('git_sha', '?')})")
-    if bad:
-        for r in bad:
-            print(f"REGRESSION: {r.run}: {r.metric} {_fmt(r.baseline)} → {_fmt(r.now)}", file=sys.stderr)
-        return 1
-    return 0
+    regressed = {r.run for r in bad}
+    for r in bad:
+        print(f"REGRESSION: {r.run}: {r.metric} {_fmt(r.baseline)} → {_fmt(r.now)}", file=sys.stderr)
+    # the plain closing line CI reads: runs without / with a regression
+    print(f"regress: {len(set(base['runs']) | set(now)) - len(regressed)} passed, {len(regressed)} failed")
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":

@@ -90,8 +90,13 @@ def test_record_key_is_canonical_and_sensitive():
 
 def test_source_hash_sees_uncommitted_edits(tmp_path):
     for d in records.SOURCE_DIRS:
-        (tmp_path / d).mkdir()
-        (tmp_path / d / "m.py").write_text("x = 1\n")
+        if d.endswith(".py"):
+            (tmp_path / d).parent.mkdir(parents=True, exist_ok=True)
+            (tmp_path / d).write_text("x = 1\n")
+        else:
+            (tmp_path / d).mkdir()
+            (tmp_path / d / "m.py").write_text("x = 1\n")
+    (tmp_path / "runners" / "tables.py").write_text("x = 1\n")
     (tmp_path / "solvers" / "__pycache__").mkdir()
     h0 = records.source_hash(tmp_path)
     (tmp_path / "solvers" / "__pycache__" / "m.cpython-311.pyc").write_bytes(b"junk")
@@ -101,6 +106,11 @@ def test_source_hash_sees_uncommitted_edits(tmp_path):
     assert records.source_hash(tmp_path) != h0
     (tmp_path / "solvers" / "m.py").write_text("x = 1\n")
     assert records.source_hash(tmp_path) == h0
+    (tmp_path / "runners" / "tables.py").write_text("x = 3\n")
+    assert records.source_hash(tmp_path) == h0  # reporting code does not change what a run computes
+    (tmp_path / "runners" / "metrics.py").write_text("x = 3\n")
+    assert records.source_hash(tmp_path) != h0
+    (tmp_path / "runners" / "metrics.py").write_text("x = 1\n")
     (tmp_path / "integrators" / "new.py").write_text("")
     assert records.source_hash(tmp_path) != h0
 

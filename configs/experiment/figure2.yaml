@@ -1,0 +1,19 @@
+# @package _global_
+# Figure 2 (paper §IV): IDDP + constrained variational integrator (eq. 31, contact forces in the
+# state) on the Solo-8 "bowing" task (one run). The paper gives no time step: dt = 0.02 s, the one
+# paper/PROTOCOL.md recommends (N = 50; "converged in 27 iterations", the paper says "about 30").
+defaults:
+  - override /problem: solo8_bowing
+  - override /hydra/launcher: local
+
+verbose: false
+replay: mujoco   # the Solo replay in MuJoCo (feet on the ground: foot slip) for the report
+solver:
+  compile: false  # Solo-8's derivatives take ~2 min to compile for a ~6 s solve in the CasADi VM
+
+hydra:
+  sweeper:
+    params:
+      method: iddp_variational_constrained
+      dt: 0.02
+      seed: 0

@@ -1,0 +1,19 @@
+# @package _global_
+# Fig. 5 (paper §IV): Solo-12 "spin", IDDP + constrained variational integrator, Δt = 20 ms: the
+# motion behind paper/figures/figure5_solo12_spin.png (runners/motion_figures.py --paper), replayed in MuJoCo.
+
+defaults:
+  - override /problem: solo12_spin
+  - override /hydra/launcher: local
+
+verbose: false
+replay: mujoco   # the Solo replay in MuJoCo (feet on the ground: foot slip) for the report
+solver:
+  compile: false  # Solo-12's derivatives take ~2 min to compile for a ~6 s solve in the CasADi VM
+
+hydra:
+  sweeper:
+    params:
+      method: iddp_variational_constrained
+      dt: 0.02
+      seed: 0

@@ -1,0 +1,7 @@
+# @package _global_
+# Crocoddyl (FDDP, waypoints as w_g penalties) + RK4: Table I-III row 4.
+# A method is a (solver, integrator) pair; `method=croco_rk4` is the same run as
+# `solver=crocoddyl_fddp integrator=rk4` (same record key: the method name is not part of it).
+defaults:
+  - override /solver: crocoddyl_fddp
+  - override /integrator: rk4

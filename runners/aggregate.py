@@ -1,0 +1,141 @@
+"""Aggregates over run records: pure functions of the collected DataFrame (`runners.collect`).
+
+* `success_rate` — fraction of runs with ``success`` per group.
+* `shifted_geometric_mean` — ``exp(mean(log(x + s))) − s``, the usual benchmark mean that neither
+  a few huge nor a few tiny values dominate (Mittelmann; qpbenchmark).
+* `summary` — per group: runs, successes, errors, success rate, shifted geometric means of
+  iterations and wall time with **failed runs counted at the limit** (``iter_limit`` iterations,
+  ``time_limit`` seconds), so a solver does not look fast by failing fast.
+* `performance_profile` — Dolan–Moré: for each instance, the ratio of a group's metric to the best
+  group's on that instance (∞ when the group failed), and the fraction of instances with ratio ≤ τ.
+* `convergence_profile` — fraction of a group's runs solved within k iterations (or seconds).
+
+No I/O, no plotting: `runners.tables`, `runners.figures` and `runners.report` use these.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+#: a method = (solver, integrator) on a problem
+DEFAULT_GROUP = ("problem", "solver", "integrator")
+#: an instance of a benchmark: what every method is run on
+DEFAULT_INSTANCE = ("problem", "dt", "seed")
+#: the paper's iteration budget (§IV: "a maximum number of iterations of 500")
+ITER_LIMIT = 500
+SHIFT_ITERATIONS = 10.0
+SHIFT_TIME_S = 1.0
+
+
+def shifted_geometric_mean(values, shift: float) -> float:
+    """``exp(mean(log(x + shift))) − shift`` over the finite values; NaN when there are none."""
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    if shift <= 0:
+        raise ValueError(f"shift must be > 0, got {shift}")
+    if x.size == 0:
+        return float("nan")
+    if np.any(x < 0):
+        raise ValueError("shifted geometric mean of negative values")
+    return float(np.exp(np.mean(np.log(x + shift))) - shift)
+
+
+def _groups(df: pd.DataFrame, by: Sequence[str]):
+    return df.groupby(list(by), sort=True, dropna=False)
+
+
+def success_rate(df: pd.DataFrame, by: Sequence[str] = DEFAULT_GROUP) -> pd.DataFrame:
+    """Columns ``*by, n_runs, n_success, success_rate``, sorted by ``by``."""
+    out = _groups(df, by)["success"].agg(n_runs="size", n_success="sum").reset_index()
+    out["n_success"] = out["n_success"].astype(int)
+    out["success_rate"] = out["n_success"] / out["n_runs"]
+    return out
+
+
+def at_limit(df: pd.DataFrame, column: str, limit: float) -> pd.Series:
+    """``column`` with every failed run (``success`` false) replaced by ``max(limit, value)``."""
+    values = df[column].astype(float)
+    failed = ~df["success"].astype(bool)
+    return values.where(~failed, np.fmax(values.fillna(limit), limit))
+
+
+def summary(df: pd.DataFrame, by: Sequence[str] = DEFAULT_GROUP, *, iter_limit: float = ITER_LIMIT,
+            time_limit: float | None = None, shift_iterations: float = SHIFT_ITERATIONS,
+            shift_time_s: float = SHIFT_TIME_S) -> pd.DataFrame:
+    """Per group: ``n_runs, n_success, n_failed, n_error, success_rate, sgm_iterations, sgm_time_s``,
+    and ``median_time_s`` (the measured wall times of all runs, failures as they are).
+
+    Failed runs count ``iter_limit`` iterations and ``time_limit`` seconds (default: the longest
+    wall time of any run in ``df``, i.e. the slowest observed solve), or their own value if larger.
+    """
+    if time_limit is None:
+        wall = df["wall_time_s"].astype(float)
+        time_limit = float(np.nanmax(wall)) if wall.notna().any() else 0.0
+    work = df.assign(_iters=at_limit(df, "iterations", iter_limit), _time=at_limit(df, "wall_time_s", time_limit))
+    rows = []
+    for key, g in _groups(work, by):
+        key = key if isinstance(key, tuple) else (key,)
+        n, k = len(g), int(g["success"].sum())
+        rows.append({**dict(zip(by, key)), "n_runs": n, "n_success": k, "n_failed": n - k,
+                     "n_error": int((g["status"] == "error").sum()), "success_rate": k / n,
+                     "sgm_iterations": shifted_geometric_mean(g["_iters"], shift_iterations),
+                     "sgm_time_s": shifted_geometric_mean(g["_time"], shift_time_s),
+                     "median_time_s": float(g["wall_time_s"].astype(float).median())})
+    cols = [*by, "n_runs", "n_success", "n_failed", "n_error", "success_rate", "sgm_iterations", "sgm_time_s",
+            "median_time_s"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def performance_ratios(df: pd.DataFrame, metric: str = "wall_time_s", by: Sequence[str] = DEFAULT_GROUP,
+                       instance: Sequence[str] = DEFAULT_INSTANCE) -> pd.DataFrame:
+    """Columns ``*instance, *by, ratio``: a solved run's ``metric`` over the best solved run of the
+    same instance (≥ 1); ∞ for a failed run or an instance nobody solved."""
+    cols = list(dict.fromkeys([*instance, *by]))
+    work = df[cols + ["success", metric]].copy()
+    # a metric of 0 (solved at the initial guess in 0 iterations) counts as 1 iteration / 1 ns,
+    # so ratios stay finite
+    floor = 1.0 if metric == "iterations" else 1e-9
+    value = np.fmax(work[metric].astype(float), floor).where(work["success"].astype(bool))
+    best = value.groupby([work[c] for c in instance], dropna=False).transform("min")
+    work["ratio"] = (value / best).fillna(np.inf)
+    return work[cols + ["ratio"]].reset_index(drop=True)
+
+
+def performance_profile(df: pd.DataFrame, metric: str = "wall_time_s", by: Sequence[str] = DEFAULT_GROUP,
+                        instance: Sequence[str] = DEFAULT_INSTANCE, taus=None) -> pd.DataFrame:
+    """Columns ``*by, tau, fraction``: fraction of the group's instances solved within τ × best."""
+    ratios = performance_ratios(df, metric, by, instance)
+    if taus is None:
+        finite = ratios["ratio"][np.isfinite(ratios["ratio"])]
+        top = max(float(finite.max()) if len(finite) else 1.0, 1.0)
+        taus = np.unique(np.concatenate([[1.0], np.sort(finite.to_numpy()), [top * 1.05]]))
+    taus = np.asarray(taus, dtype=float)
+    rows = []
+    for key, g in _groups(ratios, by):
+        key = key if isinstance(key, tuple) else (key,)
+        r = np.sort(g["ratio"].to_numpy())
+        frac = np.searchsorted(r, taus, side="right") / len(r)
+        rows += [{**dict(zip(by, key)), "tau": t, "fraction": f} for t, f in zip(taus, frac)]
+    return pd.DataFrame(rows, columns=[*by, "tau", "fraction"])
+
+
+def convergence_profile(df: pd.DataFrame, by: Sequence[str] = DEFAULT_GROUP, metric: str = "iterations",
+                        budget=None) -> pd.DataFrame:
+    """Columns ``*by, budget, fraction``: fraction of the group's runs that succeeded with ``metric`` ≤
+    budget (iterations by default). ``budget`` defaults to 0 … the largest solved value."""
+    solved = df["success"].astype(bool)
+    values = df[metric].astype(float)
+    if budget is None:
+        top = float(values[solved].max()) if solved.any() else 1.0
+        budget = np.arange(0, int(np.ceil(top)) + 2) if metric == "iterations" else np.linspace(0, top * 1.05, 200)
+    budget = np.asarray(budget, dtype=float)
+    work = df.assign(_v=values.where(solved, np.inf))
+    rows = []
+    for key, g in _groups(work, by):
+        key = key if isinstance(key, tuple) else (key,)
+        v = np.sort(g["_v"].to_numpy())
+        frac = np.searchsorted(v, budget, side="right") / len(v)
+        rows += [{**dict(zip(by, key)), "budget": b, "fraction": f} for b, f in zip(budget, frac)]
+    return pd.DataFrame(rows, columns=[*by, "budget", "fraction"])

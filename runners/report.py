@@ -1,0 +1,327 @@
+"""``paper/REPORT.md``: reproduced tables beside the published ones, with provenance.
+
+    python -m runners.report [--runs results/runs.parquet] [--records results/records] [--out paper/REPORT.md]
+
+For each of Tables I–III: the reproduced table (`runners.tables`), the published one
+(``paper/published/``) and a comparison grid ``reproduced / published mark`` where the mark is
+
+* ``✓`` equal at the published precision (the reproduced value rounded to the published
+  number of significant digits),
+* ``▲ +d`` / ``▼ −d`` reproduced above / below the published value (by ``d``),
+* ``✗`` the reproduced run failed where the paper reports a number,
+* ``cannot compare`` the paper prints N/A; ``not run`` nothing was run for the cell.
+
+Then the figures, per-method aggregates over the UR5 grid (peers included), the failed and
+error runs, the protocol in force (``paper/PROTOCOL.md`` and the resolved options of every
+method), and provenance: code version (git SHA + source hash) of the records, machine,
+package versions, dates and total compute time.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import platform
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from runners import aggregate, collect, figures, records, tables
+from runners.tables import NOT_RUN, Table, fmt_sig, parse_published
+
+REPORT = records.ROOT / "paper" / "REPORT.md"
+PROTOCOL = records.ROOT / "paper" / "PROTOCOL.md"
+
+
+# -- comparison (pure) ---------------------------------------------------------------------------------
+
+def significant_digits(text: str) -> int:
+    """Significant digits of a printed number: ``1.200`` → 4, ``0.8`` → 1, ``4.0e42`` → 2."""
+    mantissa = text.strip().lower().split("e")[0].lstrip("+-").replace(".", "").lstrip("0")
+    return max(len(mantissa), 1)
+
+
+def decimals_of(published: float, digits: int) -> int:
+    """Decimal place of the last printed digit of ``published`` (``round(x, n)`` argument)."""
+    if published == 0 or not math.isfinite(published):
+        return digits - 1
+    return digits - 1 - math.floor(math.log10(abs(published)))
+
+
+def compare(value: float | None, text: str, published: str, diff_fmt=fmt_sig) -> str:
+    """One comparison cell: ``reproduced / published mark`` (``diff_fmt`` formats |difference|)."""
+    pub = parse_published(published)
+    if text == NOT_RUN:
+        return f"not run / {published}"
+    if pub is None:
+        return f"{text} / {published} — cannot compare"
+    if value is None or not math.isfinite(value):
+        return f"{text} / {published} ✗"
+    mean_text = published.split("(")[0]
+    p = pub[0]
+    digits = significant_digits(mean_text)
+    n = decimals_of(p, digits)
+    if round(value, n) == round(p, n):  # equal at the published precision
+        return f"{text} / {published} ✓"
+    diff = value - p
+    return f"{text} / {published} {'▲' if diff > 0 else '▼'} {'+' if diff > 0 else '−'}{diff_fmt(abs(diff))}"
+
+
+def comparison_rows(t: Table, published: pd.DataFrame, value_column: str, diff_fmt=fmt_sig) -> list[list[str]]:
+    """The comparison grid of a reproduced table and its published transcription (same row order)."""
+    data = t.data.set_index(["method", "dt"])
+    out = []
+    for (label, integ, *_), method, (_, prow) in zip(t.rows, [m.name for m in tables.PAPER_METHODS],
+                                                     published.iterrows()):
+        cells = []
+        for dt in tables.DTS:
+            d = data.loc[(method, round(dt, 9))]
+            value = d[value_column]
+            solved = d.get("success")
+            if value_column == "cost" and not (solved is not None and not pd.isna(solved) and bool(solved)):
+                value = None  # a failed run has no optimal cost to compare
+            cells.append(compare(None if value is None or pd.isna(value) else float(value), d["cell"],
+                                 prow[tables.dt_label(dt)], diff_fmt))
+        out.append([prow["method"], prow["integrator"], *cells])
+    return out
+
+
+def md_table(header: list[str], rows: list[list[str]], align_right_from: int = 2) -> str:
+    esc = lambda s: str(s).replace("|", "\\|")  # noqa: E731
+    lines = ["| " + " | ".join(header) + " |",
+             "| " + " | ".join(["---"] * align_right_from + ["---:"] * (len(header) - align_right_from)) + " |"]
+    lines += ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _mark_counts(rows: list[list[str]]) -> str:
+    cells = [c for r in rows for c in r[2:]]
+    counts = {k: sum(k in c for c in cells) for k in ("✓", "▲", "▼", "✗", "cannot compare", "not run")}
+    return ", ".join(f"{v} {k}" for k, v in counts.items() if v) or "nothing to compare"
+
+
+# -- provenance ------------------------------------------------------------------------------------------
+
+def _read_records(records_dir: Path, keys) -> list[dict]:
+    out = []
+    for k in keys:
+        try:
+            out.append(json.loads((records_dir / f"{k}.json").read_text()))
+        except (OSError, json.JSONDecodeError):
+            continue
+    return out
+
+
+def _duration(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}h{(s % 3600) // 60:02d}m{s % 60:02d}s" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def provenance_section(df: pd.DataFrame, records_dir: Path) -> list[str]:
+    lines = ["## Provenance", ""]
+    cur_sha, cur_ver = records.git_sha(), records.code_version()
+    lines.append(f"* Report generated {datetime.now(timezone.utc).isoformat(timespec='seconds')} on "
+                 f"`{platform.node()}`; working tree: git `{cur_sha or 'unknown'}`, source hash `{cur_ver}`.")
+    if df.empty:
+        return lines + ["* No records."]
+    versions = (df.groupby(["code_version", "git_sha"], dropna=False).agg(n=("key", "size"), first=("date", "min"),
+                                                                           last=("date", "max")).reset_index())
+    lines += ["", "Code versions of the records (source hash of `problems/ integrators/ solvers/ runners/`; "
+              "records of another source hash than the working tree's are from older code):", ""]
+    lines.append(md_table(["source hash", "git SHA", "records", "first", "last"],
+                          [[f"`{r.code_version}`" + (" (current)" if r.code_version == cur_ver else ""),
+                            f"`{r.git_sha}`", str(r.n), str(r.first), str(r.last)] for r in versions.itertuples()],
+                          align_right_from=5))
+    machines = df.groupby(["hostname", "cpu"], dropna=False).size().reset_index(name="n")
+    sample = _read_records(records_dir, df.drop_duplicates(["hostname", "code_version"])["key"])
+    ncpu = {(r["provenance"].get("hostname")): r["provenance"].get("n_cpus") for r in sample}
+    lines += ["", "Machines:", ""]
+    lines.append(md_table(["host", "CPU", "cores", "records"],
+                          [[str(r.hostname), str(r.cpu), str(ncpu.get(r.hostname, "?")), str(r.n)]
+                           for r in machines.itertuples()], align_right_from=2))
+    pkgs: dict[str, set] = {}
+    for r in sample:
+        for name, v in r["provenance"].get("packages", {}).items():
+            pkgs.setdefault(name, set()).add(str(v))
+    if pkgs:
+        lines += ["", "Packages (from the records' provenance): "
+                  + ", ".join(f"{k} {'/'.join(sorted(v))}" for k, v in sorted(pkgs.items())) + "."]
+    wall = float(df["wall_time_s"].fillna(0).sum())
+    lines += ["", f"Total compute time of the records (sum of solve wall times, {len(df)} runs): "
+              f"**{_duration(wall)}** ({wall:.1f} s)."]
+    return lines
+
+
+def protocol_section(df: pd.DataFrame, records_dir: Path, protocol: Path) -> list[str]:
+    lines = ["## Protocol in force", ""]
+    if protocol.exists():
+        digest = hashlib.sha256(protocol.read_bytes()).hexdigest()[:12]
+        lines.append(f"Every choice the paper leaves open is in [PROTOCOL.md](PROTOCOL.md) (sha256 `{digest}…`). "
+                     "Success = the solver reports convergence **and** every hard constraint and the dynamics "
+                     "are met to the problem's tolerance, measured by the harness for every solver.")
+    else:
+        lines.append("`paper/PROTOCOL.md` is missing.")
+    runs = tables.protocol_runs(df, (*tables.PAPER_METHODS, *tables.PEER_METHODS))
+    if runs.empty:
+        return lines
+    picks = runs.sort_values(["date"]).drop_duplicates(["solver", "integrator"], keep="last")
+    lines += ["", "Resolved options of each method (from its newest UR5 record):", "", "<details>", ""]
+    problem_shown = False
+    for rec in _read_records(records_dir, picks["key"]):
+        opts = rec["config"]["options"]
+        if not problem_shown:
+            lines += [f"`problem={rec['config']['problem']}`:", "", "```json",
+                      json.dumps(opts.get("problem", {}), sort_keys=True), "```", ""]
+            problem_shown = True
+        lines += [f"`solver={rec['config']['solver']} integrator={rec['config']['integrator']}`:", "", "```json",
+                  json.dumps({"solver": opts.get("solver"), "integrator": opts.get("integrator")}, sort_keys=True),
+                  "```", ""]
+    lines += ["</details>"]
+    return lines
+
+
+def failures_section(df: pd.DataFrame) -> list[str]:
+    lines = ["## Failed and error runs", ""]
+    if df.empty:
+        return lines + ["No records."]
+    st = df["status"].value_counts()
+    n_fail = int((~df["success"].astype(bool)).sum())
+    lines.append(f"{len(df)} runs: {int(df['success'].sum())} solved, {n_fail} failed "
+                 f"(status: {', '.join(f'{k} {int(v)}' for k, v in sorted(st.items()))}). "
+                 "A failed run is shown as a failure in every table, never as a blank.")
+    failed = df[~df["success"].astype(bool)].copy()
+    if failed.empty:
+        return lines
+    failed["why"] = np.where(failed["status"] == "converged", "converged, not within tolerance", failed["status"])
+    grp = failed.groupby(["problem", "solver", "integrator", "why"]).size().reset_index(name="n")
+    lines += ["", md_table(["problem", "solver", "integrator", "outcome", "runs"],
+                           [[r.problem, r.solver, r.integrator, r.why, str(r.n)] for r in grp.itertuples()],
+                           align_right_from=4)]
+    err = df[df["status"] == "error"]
+    if len(err):
+        first = err["message"].fillna("").map(lambda m: (m.splitlines() or [""])[0][:160])
+        msgs = first.value_counts()
+        lines += ["", "Error messages (first line):", ""]
+        lines += [f"* {int(n)}× `{m}`" for m, n in msgs.items()]
+    return lines
+
+
+def aggregate_section(df: pd.DataFrame) -> list[str]:
+    runs = tables.protocol_runs(df, (*tables.PAPER_METHODS, *tables.PEER_METHODS))
+    lines = ["## Aggregates over the UR5 grid (paper rows and peers)", ""]
+    if runs.empty:
+        return lines + ["No UR5 grid runs."]
+    s = aggregate.summary(runs, by=("solver", "integrator"))
+    lines.append(f"Shifted geometric means (shift {aggregate.SHIFT_ITERATIONS:g} iterations, "
+                 f"{aggregate.SHIFT_TIME_S:g} s), failed runs counted at the limit ({aggregate.ITER_LIMIT} "
+                 "iterations, the slowest observed wall time); all Δt and seeds of the grid. The median wall time "
+                 "is measured, failures included as they ran.")
+    lines += ["", md_table(["method", "runs", "solved", "errors", "success rate", "sgm iterations", "sgm time [s]",
+                            "median wall time [s]"],
+                           [[figures.method_label(r.solver, r.integrator), str(r.n_runs), str(r.n_success),
+                             str(r.n_error), f"{r.success_rate:.2f}", f"{r.sgm_iterations:.1f}", f"{r.sgm_time_s:.3f}",
+                             f"{r.median_time_s:.3f}"]
+                            for r in s.itertuples()], align_right_from=1)]
+    return lines
+
+
+# -- the report --------------------------------------------------------------------------------------------
+
+def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_RECORDS,
+                 published_dir: str | Path = tables.PUBLISHED_DIR, protocol: str | Path = PROTOCOL,
+                 figure_notes: dict[str, str] | None = None) -> str:
+    records_dir = Path(records_dir)
+    out = ["# Reproduction report — Implicit Differential Dynamic Programming (Jallet, Mansard, Carpentier, ICRA 2022)",
+           "",
+           "Generated by `python -m runners.report` (`make tables`) from the run records; do not edit by hand. "
+           "Reproduced tables: `paper/tables/`; published numbers: `paper/published/`. In the comparison grids a "
+           "cell is `reproduced / published` followed by ✓ (equal at the published precision), ▲/▼ (above/below, "
+           "by how much), ✗ (our run failed where the paper has a number), or *cannot compare* (N/A in the paper).",
+           ""]
+    used = used_runs(df)
+    n_err = int((used["status"] == "error").sum()) if len(used) else 0
+    n_fail = int((~used["success"].astype(bool)).sum()) if len(used) else 0
+    out += [f"**{len(used)} runs** behind the tables and figures, {n_fail} failed, of which {n_err} with status "
+            f"`error`" + (f" ({len(df) - len(used)} other records of the cache — other options or older "
+                         "configurations — are not used)." if len(df) > len(used) else "."), ""]
+    specs = (("table1", "success_rate", tables.fmt_rate), ("table2", "cost", tables.fmt_cost),
+             ("table3", "energy_mean", fmt_sig))
+    for name, value_col, diff_fmt in specs:
+        t = tables.TABLES[name](df)
+        pub = tables.read_published(name, published_dir)
+        rows = comparison_rows(t, pub, value_col, diff_fmt)
+        out += [f"## {t.title.split(' — ')[0]}", "", "Reproduced:", "", tables.to_markdown(t).rstrip(), "",
+                "Published:", "", md_table(list(pub.columns), pub.values.tolist()), "",
+                f"Reproduced / published ({_mark_counts(rows)}):", "",
+                md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
+        if name == "table1":
+            out += _solver_converged_table(t)
+    t4 = tables.table4_replay(df)
+    out += ["## Table 4 (not in the paper): the plans replayed in MuJoCo", "",
+            "The energy residual measures an integrator against itself; an independent simulator says whether a "
+            "plan is executable. Each plan's controls are held over each interval of a 1 ms MuJoCo simulation of "
+            "the same URDF (same inertias and gravity), with the solver's feedback gains and without them.", "",
+            tables.to_markdown(t4).rstrip(), ""]
+    out += ["## Figures", ""]
+    notes = figure_notes or {}
+    for spec in figures.TRACE_FIGURES:
+        out += [f"![{spec.title}](figures/{spec.name}.png)", "",
+                f"*{spec.title}* ({spec.problem}, Δt = {spec.dt:g} s): {notes.get(spec.name, 'see the figure')}.", ""]
+    out += ["![Convergence profile](figures/convergence_profile.png)", "",
+            "*Convergence and performance profiles of the UR5 grid* (paper rows solid, peers dashed).", ""]
+    out += aggregate_section(used) + [""]
+    out += failures_section(used) + [""]
+    out += protocol_section(used, records_dir, Path(protocol)) + [""]
+    out += provenance_section(used, records_dir) + [""]
+    return "\n".join(out)
+
+
+def used_runs(df: pd.DataFrame) -> pd.DataFrame:
+    """The records the tables and figures use: the UR5 grid (paper rows and peers) and the figure runs."""
+    grid = tables.protocol_runs(df, (*tables.PAPER_METHODS, *tables.PEER_METHODS))
+    figs = [figures.select_run(df, spec) for spec in figures.TRACE_FIGURES]
+    keys = list(grid["key"]) + [r["key"] for r in figs if r is not None]
+    return df[df["key"].isin(keys)].reset_index(drop=True)
+
+
+def _solver_converged_table(t: Table) -> list[str]:
+    """Table I with the solvers' own convergence flag: the paper does not say how it scored the
+    penalty baseline (Croco never meets a hard constraint exactly), so both readings are shown."""
+    data = t.data.set_index(["method", "dt"])
+    rows = []
+    for m in tables.PAPER_METHODS:
+        cells = []
+        for dt in tables.DTS:
+            d = data.loc[(m.name, round(dt, 9))]
+            cells.append(NOT_RUN if d["n_runs"] == 0 else tables.fmt_rate(d["solver_converged_rate"]))
+        rows.append([m.label, m.integrator_label, *cells])
+    return ["Same runs, scored by the solver's own convergence flag (`solver_converged`, no constraint check): "
+            "the paper's criterion for the penalty baseline is not stated.", "",
+            md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m runners.report", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", default=str(collect.DEFAULT_OUT))
+    ap.add_argument("--records", default=str(collect.DEFAULT_RECORDS))
+    ap.add_argument("--out", default=str(REPORT))
+    args = ap.parse_args(argv)
+    df = tables.load_runs(args.runs, args.records)
+    notes = {}
+    for spec in figures.TRACE_FIGURES:
+        run = figures.select_run(df, spec)
+        notes[spec.name] = "not run" if run is None else (
+            ("solved" if bool(run["success"]) else f"fail ({run['status']})")
+            + f" in {int(run['iterations'])} iterations, {run['wall_time_s']:.2f} s")
+    text = build_report(df, args.records, figure_notes=notes)
+    records._atomic_write(Path(args.out), lambda f: f.write(text.encode()))
+    print(f"-> {args.out} ({len(df)} runs)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

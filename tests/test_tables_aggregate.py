@@ -1,0 +1,62 @@
+"""runners.aggregate: success rates, shifted geometric means (failures at the limit), profiles."""
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from runners import aggregate
+
+
+def runs(rows):
+    """rows: (solver, dt, seed, success, iterations, wall)"""
+    return pd.DataFrame([{"problem": "p", "solver": s, "integrator": "euler", "dt": dt, "seed": seed,
+                          "success": ok, "status": "converged" if ok else "max_iter", "iterations": it,
+                          "wall_time_s": w} for s, dt, seed, ok, it, w in rows])
+
+
+def test_shifted_geometric_mean():
+    assert aggregate.shifted_geometric_mean([10, 10, 10], 10) == pytest.approx(10)
+    # (x + 1) = 1, 4, 16 -> geometric mean 4 -> 3
+    assert aggregate.shifted_geometric_mean([0, 3, 15], 1) == pytest.approx(3)
+    assert aggregate.shifted_geometric_mean([1, np.nan, 1], 1) == pytest.approx(1)
+    assert math.isnan(aggregate.shifted_geometric_mean([], 1))
+    with pytest.raises(ValueError):
+        aggregate.shifted_geometric_mean([1], 0)
+
+
+def test_summary_counts_failures_at_the_limit():
+    df = runs([("a", 0.1, 0, True, 10, 1.0), ("a", 0.1, 1, False, 3, 0.5),
+               ("b", 0.1, 0, True, 20, 2.0), ("b", 0.1, 1, True, 20, 2.0)])
+    s = aggregate.summary(df, by=("solver",), iter_limit=100, time_limit=4.0, shift_iterations=1, shift_time_s=1)
+    a, b = s.set_index("solver").loc["a"], s.set_index("solver").loc["b"]
+    assert (a.n_runs, a.n_success, a.n_failed, a.success_rate) == (2, 1, 1, 0.5)
+    assert a.sgm_iterations == pytest.approx(math.sqrt(11 * 101) - 1)  # the failure counts 100, not 3
+    assert a.sgm_time_s == pytest.approx(math.sqrt(2 * 5) - 1)
+    assert b.sgm_iterations == pytest.approx(20)
+    assert a.median_time_s == pytest.approx(0.75)  # measured times, the failure as it ran
+    # default time limit: the slowest observed run (2.0 s)
+    s2 = aggregate.summary(df, by=("solver",), shift_time_s=1).set_index("solver")
+    assert s2.loc["a", "sgm_time_s"] == pytest.approx(math.sqrt(2 * 3) - 1)
+    assert list(aggregate.success_rate(df, by=("solver",))["success_rate"]) == [0.5, 1.0]
+
+
+def test_performance_profile():
+    # instance 0: a 1 s, b 2 s; instance 1: a fails, b 1 s; instance 2: a 3 s, b 1 s
+    df = runs([("a", 0.1, 0, True, 5, 1.0), ("b", 0.1, 0, True, 5, 2.0),
+               ("a", 0.1, 1, False, 9, 0.1), ("b", 0.1, 1, True, 5, 1.0),
+               ("a", 0.1, 2, True, 5, 3.0), ("b", 0.1, 2, True, 5, 1.0)])
+    r = aggregate.performance_ratios(df, by=("solver",), instance=("dt", "seed"))
+    r = r.set_index(["solver", "seed"])["ratio"]
+    assert r[("a", 0)] == 1 and r[("b", 0)] == 2 and np.isinf(r[("a", 1)]) and r[("a", 2)] == 3
+    p = aggregate.performance_profile(df, by=("solver",), instance=("dt", "seed"), taus=[1, 2, 3, 10])
+    frac = p.pivot(index="tau", columns="solver", values="fraction")
+    assert list(frac["a"]) == pytest.approx([1 / 3, 1 / 3, 2 / 3, 2 / 3])
+    assert list(frac["b"]) == pytest.approx([2 / 3, 1, 1, 1])
+
+
+def test_convergence_profile():
+    df = runs([("a", 0.1, 0, True, 5, 1.0), ("a", 0.1, 1, True, 12, 1.0), ("a", 0.1, 2, False, 500, 1.0),
+               ("a", 0.1, 3, True, 0, 1.0)])
+    c = aggregate.convergence_profile(df, by=("solver",), budget=[0, 4, 5, 12, 1000])
+    assert list(c["fraction"]) == [0.25, 0.25, 0.5, 0.75, 0.75]

@@ -1,0 +1,43 @@
+"""runners.report: reproduced beside published, marks, failures never blank, provenance."""
+import pytest
+
+from runners import report, tables
+from tests.test_tables import frame, make_record
+
+
+@pytest.mark.parametrize("value, text, published, mark", [
+    (1.0, "1.00", "1.0", "✓"),
+    (0.96, "0.96", "1.0", "✓"),  # 1.0 at the published precision
+    (0.8, "0.80", "1.0", "▼ −0.2"),
+    (9.606, "9.606", "1.200", "▲ +8.41"),
+    (1.2004, "1.200", "1.200", "✓"),
+    (None, "fail (max_iter)", "1.197", "✗"),
+    (1.5, "1.500", "N/A", "cannot compare"),
+    (None, "fail (error)", "N/A", "cannot compare"),
+    (None, tables.NOT_RUN, "0.3", "not run / 0.3"),
+    (10.0, "10.0 (1.00)", "4.0e42 (1.3e43)", "▼ −4.0e42"),
+])
+def test_compare_marks(value, text, published, mark):
+    out = report.compare(value, text, published)
+    assert out.startswith(f"{text} / {published}") or out.startswith("not run")
+    assert mark in out
+
+
+def test_significant_digits():
+    assert [report.significant_digits(s) for s in ("1.200", "0.8", "4.0e42", "10.9", "1.0")] == [4, 1, 2, 3, 2]
+
+
+def test_report_puts_failures_and_provenance(tmp_path):
+    recs = [make_record("iddp_euler", dt, s) for dt in tables.DTS for s in range(2)]
+    recs += [make_record("croco_euler", 0.1, 0, status="error", success=False),
+             make_record("croco_rk4", 0.1, 0, status="max_iter", success=False)]
+    df = frame(tmp_path, recs)
+    text = report.build_report(df, tmp_path / "rec", protocol=tmp_path / "missing.md")
+    for needle in ("## Table I", "## Table II", "## Table III", "Published:", "cannot compare", "✓",
+                   "fail (error)", "fail (max_iter)", "not run", "## Provenance", "Total compute time",
+                   "Error messages", "RuntimeError: boom", "## Failed and error runs", "figures/figure1.png"):
+        assert needle in text, needle
+    # a table cell is never blank
+    for line in text.splitlines():
+        if line.startswith("| ") and "---" not in line:
+            assert "|  |" not in line and "| |" not in line, line
