@@ -34,5 +34,15 @@ class Solver(ABC):
         """Transcribe and solve; ``callback(entry)`` is called once per iteration with the trace entry."""
 
 
+def options_from_dict(cls, d: dict | None, solver: str):
+    """A solver's options dataclass from a config dict; an unknown key is an error listing the known ones."""
+    d = dict(d or {})
+    known = set(cls.__dataclass_fields__)
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(f"unknown {solver} option(s) {unknown}; allowed: {sorted(known)}")
+    return cls(**d)
+
+
 class UnsupportedProblem(ValueError):
     """A solver cannot take this problem (a term it has no model for, a state it cannot represent)."""

@@ -67,7 +67,8 @@ import casadi as ca
 import numpy as np
 
 from problems.ocp import OCP, BufferedFunction
-from solvers.base import Solver
+from solvers.base import Solver, options_from_dict
+from solvers.iddp_kernels import _cho_solve_inplace, _cholesky_inplace
 from solvers.result import Result
 
 VARIANTS = ("fddp", "ddp")
@@ -104,12 +105,7 @@ class DDPOptions:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "DDPOptions":
-        d = dict(d or {})
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown ddp option(s) {unknown}; allowed: {sorted(known)}")
-        opt = cls(**d)
+        opt = options_from_dict(cls, d, "ddp")
         opt.validate()
         return opt
 
@@ -378,31 +374,9 @@ def _backward_kernel_py(lx, lu, Lxx, Lxu, Luu, hx, hxx, fx, fu, fs, reg, rx, use
                 R[i, 1 + j] = Qxu[j, i]
         # (Q_uu + ρI) k: keep the unfactorized matrix for Quuk
         Mc = M.copy()
-        # Cholesky in the lower triangle of M
-        for j in range(nu):
-            s = M[j, j]
-            for p in range(j):
-                s -= M[j, p] * M[j, p]
-            if not s > 0.0:
-                return False
-            dj = np.sqrt(s)
-            M[j, j] = dj
-            for i in range(j + 1, nu):
-                s = M[i, j]
-                for p in range(j):
-                    s -= M[i, p] * M[j, p]
-                M[i, j] = s / dj
-        for col in range(1 + ndx):
-            for i in range(nu):
-                s = R[i, col]
-                for p in range(i):
-                    s -= M[i, p] * R[p, col]
-                R[i, col] = s / M[i, i]
-            for i in range(nu - 1, -1, -1):
-                s = R[i, col]
-                for p in range(i + 1, nu):
-                    s -= M[p, i] * R[p, col]
-                R[i, col] = s / M[i, i]
+        if not _cholesky_inplace(M, nu):  # shared with IDDP's kernel
+            return False
+        _cho_solve_inplace(M, R, nu, 1 + ndx)
         for i in range(nu):
             k[t, i] = R[i, 0]
             Qu_out[t, i] = Qu[i]

@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 from problems.ocp import OCP, StageDerivatives
-from solvers.base import Solver
+from solvers.base import Solver, options_from_dict
 from solvers.bcl import bcl_initial, bcl_update
 from solvers.iddp_kernels import constraint_directional, lagrangian_gradient_inf
 from solvers.result import Result
@@ -59,12 +59,7 @@ class IDDPOptions:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "IDDPOptions":
-        d = dict(d or {})
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown IDDP option(s) {unknown}; allowed: {sorted(known)}")
-        return cls(**d)
+        return options_from_dict(cls, d, "IDDP")
 
 
 @dataclass
