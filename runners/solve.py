@@ -170,6 +170,43 @@ def run(cfg: DictConfig) -> dict:
     def config() -> dict:
         return {**choices, "dt": dt, "seed": seed, "N": N, "options": options}
 
+    def lookup(key: str) -> dict | None:
+        """The cached record of ``key`` if it can be reused (not an error, has what this run asks for)."""
+        cached_json = cache_dir / f"{key}.json"
+        if cfg.force or not cached_json.exists():
+            return None
+        try:
+            cached = records.read_record(cached_json)
+        except records.RecordError as e:
+            print(f"[warning] ignoring invalid cached record: {e}", file=sys.stderr)
+            return None
+        if cached["status"] == "error":
+            return None
+        if _choice(cfg, "replay") != "none" and "replay" not in cached:
+            print("cached record has no replay metrics: solving again (replay needs the feedback gains)")
+            return None
+        return cached
+
+    def serve(cached: dict, spec=None) -> dict:
+        cached_json, cached_npz = cache_dir / f"{cached['key']}.json", cache_dir / f"{cached['key']}.npz"
+        print(f"cached: {cached_json}")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if cached_npz.exists():
+            shutil.copyfile(cached_npz, run_dir / "trajectory.npz")
+        records.write_record(run_dir / "record.json", cached)
+        print(_summary(cached, cached=True))
+        if spec is not None and _choice(cfg, "viz") == "rerun" and cached_npz.exists():
+            with np.load(cached_npz) as z:
+                _visualize(spec, dt, cached, z["xs"], z["us"], run_dir)
+        return cached
+
+    # a cache hit needs no robot, no CasADi: answer it before building anything (a cached
+    # sweep then costs a config composition per run); `viz` needs the problem, so it waits
+    if N is not None and _choice(cfg, "viz") != "rerun":
+        cached = lookup(records.record_key(config()))
+        if cached is not None:
+            return serve(cached)
+
     try:
         spec = _build("problem", cfg, choices["problem"], seed=seed)
         N = _check_horizon(spec.T, dt)
@@ -188,28 +225,9 @@ def run(cfg: DictConfig) -> dict:
         return _finish(rec, None, cache_dir, run_dir)
 
     rec.update(config=config(), key=records.record_key(config()))
-    cached_json, cached_npz = cache_dir / f"{rec['key']}.json", cache_dir / f"{rec['key']}.npz"
-    if cached_json.exists() and not cfg.force:
-        try:
-            cached = records.read_record(cached_json)
-        except records.RecordError as e:
-            print(f"[warning] ignoring invalid cached record: {e}", file=sys.stderr)
-            cached = None
-        if cached is not None and _choice(cfg, "replay") != "none" and "replay" not in cached \
-                and cached["status"] != "error":
-            print("cached record has no replay metrics: solving again (replay needs the feedback gains)")
-            cached = None
-        if cached is not None and cached["status"] != "error":
-            print(f"cached: {cached_json}")
-            run_dir.mkdir(parents=True, exist_ok=True)
-            if cached_npz.exists():
-                shutil.copyfile(cached_npz, run_dir / "trajectory.npz")
-            records.write_record(run_dir / "record.json", cached)
-            print(_summary(cached, cached=True))
-            if _choice(cfg, "viz") == "rerun" and cached_npz.exists():
-                with np.load(cached_npz) as z:
-                    _visualize(spec, dt, cached, z["xs"], z["us"], run_dir)
-            return cached
+    cached = lookup(rec["key"])
+    if cached is not None:
+        return serve(cached, spec)
 
     verbose, every = bool(cfg.verbose), int(cfg.print_every)
     partial: list[dict] = []
