@@ -85,7 +85,8 @@ def load_records(records_dir: str | Path = DEFAULT_RECORDS, latest_only: bool = 
         if col not in df:
             df[col] = None
     extra = sorted(c for c in df.columns if c.startswith("constraint_error."))
-    df = df[list(COLUMNS) + extra]
+    replay = [c for c, _, _ in REPLAY_COLUMNS if c in df.columns]
+    df = df[list(COLUMNS) + replay + extra]
     for col, dtype in _DTYPES.items():
         df[col] = df[col].astype(dtype)
     for col in extra:
