@@ -55,9 +55,12 @@ endif
 tables: $(STAMP) gl
 	@start=$$(date +%s); \
 	for e in $(EXPERIMENTS); do \
+	  $(PY) -m runners.manifest check $$e $(ARGS) && continue; \
 	  echo "== make tables: experiment $$e"; \
-	  $(PY) -m runners.solve -m +experiment=$$e $(ARGS) \
-	    || echo "[warning] experiment $$e stopped (exit $$?): its missing runs show as 'not run'"; \
+	  rm -rf results/sweeps/$$e; \
+	  if $(PY) -m runners.solve -m +experiment=$$e hydra.sweep.dir=results/sweeps/$$e $(ARGS); then \
+	    $(PY) -m runners.manifest write $$e results/sweeps/$$e $(ARGS); \
+	  else echo "[warning] experiment $$e stopped (exit $$?): its missing runs show as 'not run'"; fi; \
 	done; \
 	echo "== make tables: collect, tables, figures, report"; \
 	$(PY) -m runners.collect && $(PY) -m runners.tables > /dev/null && $(PY) -m runners.figures \
