@@ -112,13 +112,18 @@ def performance_profile(df: pd.DataFrame, metric: str = "wall_time_s", by: Seque
         top = max(float(finite.max()) if len(finite) else 1.0, 1.0)
         taus = np.unique(np.concatenate([[1.0], np.sort(finite.to_numpy()), [top * 1.05]]))
     taus = np.asarray(taus, dtype=float)
+    return _fractions_within(ratios, by, "ratio", taus, "tau")
+
+
+def _fractions_within(df: pd.DataFrame, by: Sequence[str], column: str, grid: np.ndarray, name: str) -> pd.DataFrame:
+    """Columns ``*by, name, fraction``: per group, the fraction of rows with ``column`` ≤ each grid value."""
     rows = []
-    for key, g in _groups(ratios, by):
+    for key, g in _groups(df, by):
         key = key if isinstance(key, tuple) else (key,)
-        r = np.sort(g["ratio"].to_numpy())
-        frac = np.searchsorted(r, taus, side="right") / len(r)
-        rows += [{**dict(zip(by, key)), "tau": t, "fraction": f} for t, f in zip(taus, frac)]
-    return pd.DataFrame(rows, columns=[*by, "tau", "fraction"])
+        v = np.sort(g[column].to_numpy())
+        frac = np.searchsorted(v, grid, side="right") / len(v)
+        rows += [{**dict(zip(by, key)), name: x, "fraction": f} for x, f in zip(grid, frac)]
+    return pd.DataFrame(rows, columns=[*by, name, "fraction"])
 
 
 def convergence_profile(df: pd.DataFrame, by: Sequence[str] = DEFAULT_GROUP, metric: str = "iterations",
@@ -132,10 +137,4 @@ def convergence_profile(df: pd.DataFrame, by: Sequence[str] = DEFAULT_GROUP, met
         budget = np.arange(0, int(np.ceil(top)) + 2) if metric == "iterations" else np.linspace(0, top * 1.05, 200)
     budget = np.asarray(budget, dtype=float)
     work = df.assign(_v=values.where(solved, np.inf))
-    rows = []
-    for key, g in _groups(work, by):
-        key = key if isinstance(key, tuple) else (key,)
-        v = np.sort(g["_v"].to_numpy())
-        frac = np.searchsorted(v, budget, side="right") / len(v)
-        rows += [{**dict(zip(by, key)), "budget": b, "fraction": f} for b, f in zip(budget, frac)]
-    return pd.DataFrame(rows, columns=[*by, "budget", "fraction"])
+    return _fractions_within(work, by, "_v", budget, "budget")

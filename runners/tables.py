@@ -161,6 +161,14 @@ def _cells(runs: pd.DataFrame, methods: Sequence[Method], dts: Sequence[float]):
             yield m, dt, runs[(runs["method"] == m.name) & (runs["dt"] == _dt_key(dt))]
 
 
+def _protocol_cells(df, methods, dts, seeds, problem, any_options):
+    """The table's protocol runs, its (method, dt, runs) cells and the usual number of runs per cell."""
+    runs = protocol_runs(df, methods, problem, dts, seeds, any_options)
+    cells = list(_cells(runs, methods, dts))
+    counts = {len(g) for _, _, g in cells if len(g)}
+    return runs, cells, (max(counts) if counts else len(seeds))
+
+
 def _grid(name: str, title: str, methods, dts, cell_text, data_rows, notes=()) -> Table:
     header = ["Method", "integrator", *[dt_label(d) for d in dts]]
     rows = [[m.label, m.integrator_label, *[cell_text[(m.name, _dt_key(d))] for d in dts]] for m in methods]
@@ -190,11 +198,9 @@ def _error_note(n_error: int) -> str:
 def table1(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Sequence[float] = DTS,
            seeds: Sequence[int] = SEEDS, problem: str = PROBLEM, any_options: bool = False) -> Table:
     """Proportion of solved instances (mean of ``success``) per method × Δt."""
-    runs = protocol_runs(df, methods, problem, dts, seeds, any_options)
-    counts = {len(g) for _, _, g in _cells(runs, methods, dts) if len(g)}
-    n_common = max(counts) if counts else len(seeds)
+    runs, cells, n_common = _protocol_cells(df, methods, dts, seeds, problem, any_options)
     text, data = {}, []
-    for m, dt, g in _cells(runs, methods, dts):
+    for m, dt, g in cells:
         n, k = len(g), int(g["success"].sum()) if len(g) else 0
         n_err = int((g["status"] == "error").sum()) if n else 0
         conv = float(g["solver_converged"].mean()) if n else float("nan")
@@ -237,11 +243,9 @@ def table2(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Seq
 def table3(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Sequence[float] = DTS,
            seeds: Sequence[int] = SEEDS, problem: str = PROBLEM, any_options: bool = False) -> Table:
     """Energy residual ``mean (std)`` over instances (sample std, ddof = 1)."""
-    runs = protocol_runs(df, methods, problem, dts, seeds, any_options)
-    counts = {len(g) for _, _, g in _cells(runs, methods, dts) if len(g)}
-    n_common = max(counts) if counts else len(seeds)
+    runs, cells, n_common = _protocol_cells(df, methods, dts, seeds, problem, any_options)
     text, data = {}, []
-    for m, dt, g in _cells(runs, methods, dts):
+    for m, dt, g in cells:
         e = g["energy_residual"].astype(float).to_numpy() if len(g) else np.array([])
         e = e[np.isfinite(e)]
         n_err = int((g["status"] == "error").sum()) if len(g) else 0
