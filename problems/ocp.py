@@ -108,6 +108,27 @@ class OCP:
         """All stage derivatives of one iteration (one batched call per kind); built on first use."""
         return self._derivatives(xs, us, lams, lamT, exact_hessian)
 
+    @cached_property
+    def _fused(self) -> dict:
+        return {}
+
+    def fused_derivatives(self, exact_hessian: bool = True) -> "FusedDerivatives":
+        """Persistent one-call evaluator of `derivatives` for a solver's inner loop (problems/fused.py)."""
+        from problems.fused import FusedDerivatives
+
+        key = ("derivatives", bool(exact_hessian))
+        if key not in self._fused:
+            self._fused[key] = FusedDerivatives(self, bool(exact_hessian))
+        return self._fused[key]
+
+    def trial_evaluator(self) -> "TrialEvaluator":
+        """Persistent one-call evaluator of a line-search trial point (problems/fused.py)."""
+        from problems.fused import TrialEvaluator
+
+        if "trial" not in self._fused:
+            self._fused["trial"] = TrialEvaluator(self)
+        return self._fused["trial"]
+
     def rows(self, label: str) -> np.ndarray:
         """Indices of the stage-constraint rows carrying ``label``."""
         return np.array([i for i, lab in enumerate(self.constraint_labels) if lab == label], int)
@@ -130,28 +151,50 @@ class BufferedFunction:
     Converting a CasADi DM result to NumPy costs ~100 ns per entry, several times
     the evaluation itself for the derivative blobs; binding NumPy memory avoids it.
     Inputs may be given stage-major (``(N, n)`` C-order), which is the column-major
-    layout of CasADi's ``(n, N)`` mapped inputs; each output comes back as a fresh
-    ``(N, nnz/N)`` array (fresh: results outlive the next call).
+    layout of CasADi's ``(n, N)`` mapped inputs. Output ``i`` comes back as an
+    ``(n_cols, nnz/n_cols)`` array, or, with ``n_cols=None``, as the transpose of
+    its CasADi shape (``(cols, rows)``: stage-major for mapped outputs).
+
+    By default each call returns fresh arrays (results outlive the next call).
+    ``persistent=True`` binds the outputs once and `run` returns the same arrays
+    every time, overwritten by the next call: no per-call binding, for inner loops.
     """
 
-    def __init__(self, fn: ca.Function, n_cols: int = 1):
+    def __init__(self, fn: ca.Function, n_cols: int | None = 1, persistent: bool = False):
         self.fn = fn
         self.buf, self.trigger = fn.buffer()
         self.ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
         for i, a in enumerate(self.ins):
             if a.size:  # an empty input (no parameters) has nothing to bind
                 self.buf.set_arg(i, memoryview(a))
-        self.out_shapes = [(n_cols, fn.nnz_out(i) // n_cols) for i in range(fn.n_out())]
+        if n_cols is None:
+            self.out_shapes = [(fn.size2_out(i), fn.size1_out(i)) for i in range(fn.n_out())]
+        else:
+            self.out_shapes = [(n_cols, fn.nnz_out(i) // n_cols) for i in range(fn.n_out())]
+        self.outs = self._bind_outputs() if persistent else None
 
-    def call_all(self, *args) -> list[np.ndarray]:
-        for dst, src in zip(self.ins, args):
-            dst[:] = np.ravel(src)
+    def _bind_outputs(self) -> list[np.ndarray]:
         outs = []
         for i, shape in enumerate(self.out_shapes):
             out = np.empty(shape)
             if out.size:
                 self.buf.set_res(i, memoryview(out.reshape(-1)))
             outs.append(out)
+        return outs
+
+    def set_input(self, i: int, value) -> None:
+        """Copy ``value`` into input ``i`` (kept until overwritten)."""
+        self.ins[i][:] = np.ravel(value)
+
+    def run(self) -> list[np.ndarray]:
+        """Evaluate on the current inputs; the persistent outputs (overwritten by the next call)."""
+        self.trigger()
+        return self.outs
+
+    def call_all(self, *args) -> list[np.ndarray]:
+        for dst, src in zip(self.ins, args):
+            dst[:] = np.ravel(src)
+        outs = self.outs if self.outs is not None else self._bind_outputs()
         self.trigger()
         return outs
 
@@ -169,8 +212,10 @@ class _BatchedValues:
                             [ca.densify(ca.vertcat(ocp.stage_cost(x, u, p), ocp.stage_constraint(x, u, y, p)))])
         term = ca.Function("term_val", [x, pT],
                            [ca.densify(ca.vertcat(ocp.terminal_cost(x, pT), ocp.terminal_constraint(x, pT)))])
-        self.stage = BufferedFunction(_maybe_compiled(ocp, stage).map(ocp.N), ocp.N)
-        self.term = BufferedFunction(_maybe_compiled(ocp, term))
+        #: one-stage functions (compiled when the OCP is): (x, u, y, p) -> [ℓ; c], (x, pT) -> [h; c_N]
+        self.stage_fn, self.term_fn = _maybe_compiled(ocp, stage), _maybe_compiled(ocp, term)
+        self.stage = BufferedFunction(self.stage_fn.map(ocp.N), ocp.N)
+        self.term = BufferedFunction(self.term_fn)
         self.P, self.pT = ocp.stage_params, ocp.terminal_params
 
     def __call__(self, xs, us) -> StageValues:
@@ -212,14 +257,21 @@ class _BatchedDerivatives:
             outT = ca.substitute(outT, dx, ca.DM.zeros(ndx))
             self.term[exact] = ca.Function(f"term_der_{tag}", [x, pT, lamT], [ca.densify(outT)])
         self._ready: dict[bool, tuple] = {}
+        self._compiled: dict[bool, tuple] = {}
         self.P, self.pT = ocp.stage_params, ocp.terminal_params
 
+    def one_stage(self, exact: bool) -> tuple[ca.Function, ca.Function]:
+        """The one-stage and terminal derivative functions, compiled when the OCP is
+        (only the variant, exact or Gauss–Newton, that is actually used)."""
+        if exact not in self._compiled:
+            fn, _ = self.stage[exact]
+            self._compiled[exact] = (_maybe_compiled(self.ocp, fn), _maybe_compiled(self.ocp, self.term[exact]))
+        return self._compiled[exact]
+
     def _functions(self, exact: bool):
-        # compile only the variant (exact / Gauss–Newton) that is actually used
         if exact not in self._ready:
-            fn, N = self.stage[exact]
-            self._ready[exact] = (BufferedFunction(_maybe_compiled(self.ocp, fn).map(N), N),
-                                  BufferedFunction(_maybe_compiled(self.ocp, self.term[exact])))
+            stage, term = self.one_stage(exact)
+            self._ready[exact] = (BufferedFunction(stage.map(self.ocp.N), self.ocp.N), BufferedFunction(term))
         return self._ready[exact]
 
     def __call__(self, xs, us, lams, lamT, exact_hessian) -> StageDerivatives:

@@ -275,10 +275,13 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files) -> str:
         a, b = linear_fit(pts)
         lines.append(f"| {lab} | " + " | ".join(ms(t) for _, t in pts) + f" | {loglog_slope(pts):.3f} | "
                      f"{loglog_slope(pts, 100):.3f} | {a * 1e3:.3f} ms + {b * 1e6:.1f} µs · N |")
-    lines += ["", "A fixed per-iteration cost (Python-level work of the iteration, independent of N) bends the "
-              "log-log line at small N; the slope over N ≥ 100 is the asymptotic growth.", ""]
+    lines += ["", "A fixed per-iteration cost (work of the iteration independent of N) bends the log-log line "
+              "at small N; the slope over N ≥ 100 is the asymptotic growth. Linear growth means a slope of "
+              "1.0 ± 0.1 over all N.", ""]
     for lab, pts in scal.items():
-        lines.append(f"slope {lab}: {loglog_slope(pts):.3f} (all N), {loglog_slope(pts, 100):.3f} (N >= 100)")
+        slope = loglog_slope(pts)
+        verdict = "linear" if abs(slope - 1.0) <= 0.1 else "NOT linear"
+        lines.append(f"slope {lab}: {slope:.3f} (all N), {loglog_slope(pts, 100):.3f} (N >= 100): {verdict}")
     if solo:
         lines += ["", "## Solo tasks (IDDP, constrained variational integrator)", "",
                   "| task | dt | status | iterations | time per iteration [ms] | time to solution [s] |", "|---|---|---|---|---|---|"]

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Callable
 
@@ -24,6 +23,7 @@ import numpy as np
 from problems.ocp import OCP, StageDerivatives
 from solvers.base import Solver, options_from_dict
 from solvers.bcl import bcl_initial, bcl_update
+from solvers import iddp_kernels as kernels
 from solvers.iddp_kernels import constraint_directional, lagrangian_gradient_inf
 from solvers.result import Result
 
@@ -51,7 +51,7 @@ class IDDPOptions:
     ls_beta: float = 0.5  #: backtracking contraction factor
     alpha_min: float = 1e-6  #: smallest step tried before the line search is declared failed
     exact_hessian: bool = True  #: λ·F'' terms in Q (eq. 9); False = Gauss–Newton
-    backend: str = "numba"  #: backward pass / rollout: "numba" (compiled loops) or "numpy" (reference)
+    backend: str = "numba"  #: "numba": compiled kernels and fused OCP evaluations; "numpy": the straightforward reference
     hessian_multipliers: str = "current"  #: λ in λ·F'': "current" (eq. 9) or "estimate" (λᵏ + μc)
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
@@ -223,7 +223,99 @@ def merit_slope(d: StageDerivatives, dxs, dus, lam_k, lamT_k, mu, lams=None, lam
     return s + dual_term
 
 
-_BACKENDS = {"numpy": (backward_pass, linear_rollout), "numba": (backward_pass_compiled, linear_rollout_compiled)}
+class ReferenceBackend:
+    """The straightforward path: NumPy backward pass and rollout, general OCP evaluations.
+
+    It is the definition the compiled path is tested against (same iterates)."""
+
+    backward = staticmethod(backward_pass)
+    rollout = staticmethod(linear_rollout)
+
+    def __init__(self, ocp: OCP, opt: IDDPOptions):
+        self.ocp, self.exact = ocp, opt.exact_hessian
+        self._trial = None
+
+    def derivatives(self, xs, us, lams, lamT) -> StageDerivatives:
+        return self.ocp.derivatives(xs, us, lams, lamT, self.exact)
+
+    def kkt_residuals(self, d, dx0, lams, lamT) -> tuple[float, float]:
+        """(‖c‖∞ with the initial-state residual, ‖∇L‖∞) of eq. (21)."""
+        gx, gu = lagrangian_gradient(d, lams, lamT)
+        return _inf(d.c, d.cT, dx0), _inf(gx, gu)
+
+    def prox_residual(self, d, lams, lam_k, lamT, lamT_k, mu) -> float:
+        return _inf(d.c - (lams - lam_k) / mu, d.cT - (lamT - lamT_k) / mu)
+
+    def merit(self, v, lam_k, lamT_k, mu, duals=None, alpha=0.0) -> float:
+        if duals is None:
+            return merit(v, lam_k, lamT_k, mu)
+        lams, lamT, dlams, dlamT = duals
+        return merit(v, lam_k, lamT_k, mu, lams + alpha * dlams, lamT + alpha * dlamT)
+
+    def slope(self, d, dxs, dus, lam_k, lamT_k, mu, duals=None) -> float:
+        return merit_slope(d, dxs, dus, lam_k, lamT_k, mu, *(duals or ()))
+
+    def set_direction(self, xs, dxs, us, dus) -> None:
+        self._dir = (xs, dxs, us, dus)
+
+    def trial(self, alpha: float):
+        """Stage values at ``(xs ⊕ αδx, us + αδu)``."""
+        xs, dxs, us, dus = self._dir
+        self._trial = (self.ocp.space.integrate(xs, alpha * dxs), us + alpha * dus)
+        return self.ocp.values(*self._trial)
+
+    def accepted(self):
+        """``(xs, us, x̄₀ ⊖ x₀)`` at the last trial."""
+        xt, ut = self._trial
+        return xt, ut, self.ocp.space.difference(xt[0], self.ocp.x0)
+
+
+class CompiledBackend(ReferenceBackend):
+    """Numba backward pass, rollout and residual kernels; fused persistent OCP evaluations
+    (problems/fused.py): one CasADi call per derivative evaluation and per trial point."""
+
+    backward = staticmethod(backward_pass_compiled)
+    rollout = staticmethod(linear_rollout_compiled)
+
+    def __init__(self, ocp: OCP, opt: IDDPOptions):
+        super().__init__(ocp, opt)
+        self._der = ocp.fused_derivatives(opt.exact_hessian)
+        self._trials = ocp.trial_evaluator()
+        self._none = np.zeros((0, 0)), np.zeros(0)  # placeholders for the PDAL arrays under the AL merit
+
+    def derivatives(self, xs, us, lams, lamT) -> StageDerivatives:
+        return self._der(xs, us, lams, lamT)
+
+    def kkt_residuals(self, d, dx0, lams, lamT) -> tuple[float, float]:
+        return (kernels.primal_inf(d.c, d.cT, dx0),
+                kernels.lagrangian_gradient_inf(d.lx, d.lu, d.Cx, d.Cu, d.Cy, d.hx, d.CT, lams, lamT))
+
+    def prox_residual(self, d, lams, lam_k, lamT, lamT_k, mu) -> float:
+        return kernels.prox_inf(d.c, d.cT, lams, lam_k, lamT, lamT_k, mu)
+
+    def merit(self, v, lam_k, lamT_k, mu, duals=None, alpha=0.0) -> float:
+        e2, e1 = self._none
+        lams, lamT, dlams, dlamT = duals if duals is not None else (e2, e1, e2, e1)
+        return kernels.merit_value(v.costs, v.terminal_cost, v.c, v.cT, lam_k, lamT_k, mu, duals is not None,
+                             lams, lamT, dlams, dlamT, alpha)
+
+    def slope(self, d, dxs, dus, lam_k, lamT_k, mu, duals=None) -> float:
+        e2, e1 = self._none
+        lams, lamT, dlams, dlamT = duals if duals is not None else (e2, e1, e2, e1)
+        return kernels.merit_slope_kernel(d.lx, d.lu, d.Cx, d.Cu, d.Cy, d.hx, d.CT, d.c, d.cT, lam_k, lamT_k, mu, dxs,
+                                          dus, duals is not None, lams, lamT, dlams, dlamT)
+
+    def set_direction(self, xs, dxs, us, dus) -> None:
+        self._trials.set_direction(xs, dxs, us, dus)
+
+    def trial(self, alpha: float):
+        return self._trials(alpha)
+
+    def accepted(self):
+        return self._trials.point()
+
+
+_BACKENDS = {"numpy": ReferenceBackend, "numba": CompiledBackend}
 
 
 def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dict | None = None,
@@ -236,21 +328,22 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         raise ValueError(f"solver.backend must be one of {sorted(_BACKENDS)}, got {opt.backend!r}")
     if opt.hessian_multipliers not in ("current", "estimate"):
         raise ValueError(f"solver.hessian_multipliers must be 'current' or 'estimate', got {opt.hessian_multipliers!r}")
-    backward, rollout = _BACKENDS[opt.backend]
     xs, us = np.array(xs0, float), np.array(us0, float)
     N, nc, nT = ocp.N, ocp.nc, ocp.nT
     if xs.shape != (N + 1, ocp.space.nx) or us.shape != (N, ocp.nu):
         raise ValueError(f"initial guess shapes {xs.shape}, {us.shape} do not match N={N}, "
                          f"nx={ocp.space.nx}, nu={ocp.nu}")
+    be = _BACKENDS[opt.backend](ocp, opt)
     lams, lamT = np.zeros((N, nc)), np.zeros(nT)
     lam_k, lamT_k = lams.copy(), lamT.copy()
     bcl_kw = dict(eta0=opt.eta0, omega0=opt.omega0, alpha=opt.bcl_alpha, beta=opt.bcl_beta,
                   mu_factor=opt.mu_factor, mu_max=opt.mu_max, tol_primal=opt.tol_primal, tol_dual=opt.tol_dual)
     bcl = bcl_initial(opt.mu_init, opt.eta0, opt.omega0, opt.bcl_alpha, opt.tol_primal, opt.tol_dual)
     rho = opt.rho_init
+    pd = opt.merit == "pdal"
     trace: list[dict] = []
     clock = _PhaseClock()
-    status, message, K = "max_iter", "", None
+    status, message, K_last = "max_iter", "", None
     dx0 = ocp.space.difference(xs[0], ocp.x0)
     for it in range(opt.max_iter + 1):
         if opt.hessian_multipliers == "estimate":
@@ -258,10 +351,10 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             lh, lhT = lam_k + bcl.mu * v.c, lamT_k + bcl.mu * v.cT
         else:
             lh, lhT = lams, lamT
-        with clock("derivatives"):
-            d = ocp.derivatives(xs, us, lh, lhT, opt.exact_hessian)
-        primal = _inf(d.c, d.cT, dx0)
-        dual = lagrangian_gradient_inf(d.lx, d.lu, d.Cx, d.Cu, d.Cy, d.hx, d.CT, lams, lamT)
+        t0 = clock.tic()
+        d = be.derivatives(xs, us, lh, lhT)
+        clock.toc("derivatives", t0)
+        primal, dual = be.kkt_residuals(d, dx0, lams, lamT)
         if not (math.isfinite(primal) and math.isfinite(dual)):
             status, message = "diverged", f"non-finite residuals at iteration {it}"
             break
@@ -270,7 +363,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             break
         # BCL outer update when the inner (proximal) problem is solved to ω_k, eq. (19)
         for _ in range(20):
-            prox = _inf(d.c - (lams - lam_k) / bcl.mu, d.cT - (lamT - lamT_k) / bcl.mu)
+            prox = be.prox_residual(d, lams, lam_k, lamT, lamT_k, bcl.mu)
             if max(dual, prox) > bcl.omega:
                 break
             bcl, accept = bcl_update(bcl, primal, **bcl_kw)
@@ -278,35 +371,35 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 lam_k, lamT_k = lams.copy(), lamT.copy()
         if it == opt.max_iter:
             break
-        pd = opt.merit == "pdal"
-        v0 = merit(d, lam_k, lamT_k, bcl.mu, *((lams, lamT) if pd else ()))
-        alpha, bp, x_next = None, None, None
+        v0 = be.merit(d, lam_k, lamT_k, bcl.mu, (lams, lamT, lams, lamT) if pd else None)
+        alpha, bp = None, None
         while rho <= opt.rho_max:
-            with clock("backward_pass"):
-                bp = backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
+            t0 = clock.tic()
+            bp = be.backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
+            clock.toc("backward_pass", t0)
             if bp is None:
                 rho *= opt.rho_increase
                 continue
-            with clock("linear_rollout"):
-                dxs, dus, dlams, dlamT = rollout(bp, dx0)
+            t0 = clock.tic()
+            dxs, dus, dlams, dlamT = be.rollout(bp, dx0)
+            clock.toc("linear_rollout", t0)
             duals = (lams, lamT, dlams, dlamT) if pd else None
-            slope = merit_slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, *(duals or ()))
-            with clock("line_search"):
-                alpha, x_next = _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
+            slope = be.slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, duals)
+            t0 = clock.tic()
+            alpha = _armijo(be, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
+            clock.toc("line_search", t0)
             if alpha is not None:
                 break
             rho *= opt.rho_increase
         if alpha is None:
             status, message = "diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {it}"
             break
-        xs = x_next  # the accepted trial point: xs ⊕ α δx
-        us = us + alpha * dus
+        xs, us, dx0 = be.accepted()  # the accepted trial point: (xs ⊕ αδx, us + αδu)
         lams = lams + alpha * dlams
         lamT = lamT + alpha * dlamT
-        dx0 = ocp.space.difference(xs[0], ocp.x0)
-        K = bp.K
-        entry = dict(iter=it, primal_residual=primal, dual_residual=dual, prox_residual=prox, mu=bcl.mu, rho=rho, alpha=alpha,
-                     merit=v0, cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
+        K_last = bp.K
+        entry = dict(iter=it, primal_residual=primal, dual_residual=dual, prox_residual=prox, mu=bcl.mu, rho=rho,
+                     alpha=alpha, merit=v0, cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
         trace.append(entry)
         if callback is not None:
             callback(entry)
@@ -318,44 +411,35 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                  alpha=float("nan"), merit=float("nan"), cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
     trace.append(final)
     return Result(status=status, xs=xs, us=us, iterations=len(trace) - 1, trace=trace, lams=lams, lamT=lamT,
-                  timings=clock.totals,
-                  K=K, message=message, solver="iddp")
+                  timings=clock.totals, K=K_last, message=message, solver="iddp")
 
 
 class _PhaseClock:
-    """Accumulated wall time per phase of the iteration (for `make bench`'s breakdown)."""
+    """Accumulated wall time per phase of the iteration (for `make bench`'s breakdown).
+    Plain tic/toc: a context manager per phase cost more than some phases at small N."""
+
+    tic = staticmethod(time.perf_counter)
 
     def __init__(self):
         self.totals: dict[str, float] = {}
 
-    @contextmanager
-    def __call__(self, phase: str):
-        t0 = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.totals[phase] = self.totals.get(phase, 0.0) + time.perf_counter() - t0
+    def toc(self, phase: str, t0: float) -> None:
+        self.totals[phase] = self.totals.get(phase, 0.0) + time.perf_counter() - t0
 
 
-def _armijo(ocp, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, mu, opt):
-    """Backtracking on the merit (eq. 23): (α, xs ⊕ αδx), or (None, None) when no step in
-    [alpha_min, 1] decreases it enough."""
+def _armijo(be, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
+    """Backtracking on the merit (eq. 23): the accepted α (its point is ``be.accepted()``),
+    or None when no step in [alpha_min, 1] decreases it enough."""
+    be.set_direction(xs, dxs, us, dus)
     alpha = 1.0
     slack = 1e-13 * max(1.0, abs(v0))  # round-off floor: near the solution the merit is flat
+    bound = opt.armijo_c1 * min(slope, 0.0)
     while alpha >= opt.alpha_min:
-        xt = ocp.space.integrate(xs, alpha * dxs)
-        vt = ocp.values(xt, us + alpha * dus)
-        if duals is None:
-            val = merit(vt, lam_k, lamT_k, mu)
-        else:
-            lams, lamT, dlams, dlamT = duals
-            val = merit(vt, lam_k, lamT_k, mu, lams + alpha * dlams, lamT + alpha * dlamT)
-        if math.isfinite(val) and val <= v0 + opt.armijo_c1 * alpha * min(slope, 0.0) + slack:
-            return alpha, xt
+        val = be.merit(be.trial(alpha), lam_k, lamT_k, mu, duals, alpha)
+        if math.isfinite(val) and val <= v0 + alpha * bound + slack:
+            return alpha
         alpha *= opt.ls_beta
-    return None, None
-
-
+    return None
 
 
 class IDDP(Solver):
@@ -377,6 +461,7 @@ class IDDP(Solver):
         # build (or load the compiled) evaluation functions before the clock starts
         ocp.values(xs, us)
         ocp.derivatives(xs, us, np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT), opt.exact_hessian)
+        _BACKENDS[opt.backend](ocp, opt)  # and the fused evaluators of the compiled path
         t0 = time.perf_counter()
         result = solve(ocp, xs, us, opt, callback=callback)
         result.timings["solve"] = time.perf_counter() - t0

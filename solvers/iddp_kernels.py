@@ -1,10 +1,12 @@
-"""Compiled (numba) backward pass and linear rollout of IDDP.
+"""Compiled (numba) kernels of IDDP's iteration.
 
 Same mathematics as the reference NumPy implementation in `solvers/iddp.py`
-(`backward_pass`, `linear_rollout`): eq. (17) condensed by eliminating δλ, one
-Cholesky factorization per stage, gains of eq. (11), value recursion. Written
-as plain loops into preallocated buffers so a stage costs no Python call and no
-allocation. A test checks the iterates of both paths agree to 1e-10.
+(`backward_pass`, `linear_rollout`, `merit`, `merit_slope`, the residual norms):
+eq. (17) condensed by eliminating δλ, one Cholesky factorization per stage, gains
+of eq. (11), value recursion; then the merit of eq. (23), its slope and the
+stopping residuals of eq. (21) without temporary arrays. Written as plain loops
+into preallocated buffers so a stage costs no Python call and no allocation.
+Tests check the iterates of both paths agree to 1e-10.
 """
 from __future__ import annotations
 
@@ -253,7 +255,7 @@ def constraint_directional(Cx, Cu, Cy, w, dxs, dus):
 
 @njit(cache=True, fastmath=False)
 def lagrangian_gradient_inf(lx, lu, Cx, Cu, Cy, hx, CT, lams, lamT):
-    """‖∇_{x_1..x_N, u} L‖∞ without forming the gradient arrays."""
+    """‖∇_{x_1..x_N, u} L‖∞ without forming the gradient arrays (NaN if an entry is not finite)."""
     N, nc, ndx = Cx.shape
     nu = Cu.shape[2]
     worst = 0.0
@@ -262,7 +264,7 @@ def lagrangian_gradient_inf(lx, lu, Cx, Cu, Cy, hx, CT, lams, lamT):
             s = lu[t, j]
             for i in range(nc):
                 s += Cu[t, i, j] * lams[t, i]
-            worst = max(worst, abs(s))
+            worst = _inf_update(worst, s)
         for j in range(ndx):  # ∇_{x_{t+1}} L = C_y(t)ᵀλ_t + [C_x(t+1)ᵀλ_{t+1} + ℓ_x(t+1) | terminal]
             s = 0.0
             for i in range(nc):
@@ -275,5 +277,114 @@ def lagrangian_gradient_inf(lx, lu, Cx, Cu, Cy, hx, CT, lams, lamT):
                 s += hx[j]
                 for i in range(CT.shape[0]):
                     s += CT[i, j] * lamT[i]
-            worst = max(worst, abs(s))
+            worst = _inf_update(worst, s)
     return worst
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _inf_update(worst, s):
+    """max(worst, |s|), NaN-absorbing: once a NaN is seen the norm stays NaN."""
+    a = abs(s)
+    if worst != worst or a != a:  # NaN
+        return np.nan
+    return a if a > worst else worst
+
+
+@njit(cache=True, fastmath=False)
+def primal_inf(c, cT, dx0):
+    """‖(c, c_N, x̄₀ ⊖ x₀)‖∞: the primal residual of eq. (21)."""
+    worst = 0.0
+    for t in range(c.shape[0]):
+        for i in range(c.shape[1]):
+            worst = _inf_update(worst, c[t, i])
+    for i in range(cT.shape[0]):
+        worst = _inf_update(worst, cT[i])
+    for i in range(dx0.shape[0]):
+        worst = _inf_update(worst, dx0[i])
+    return worst
+
+
+@njit(cache=True, fastmath=False)
+def prox_inf(c, cT, lams, lam_k, lamT, lamT_k, mu):
+    """‖c − (λ − λᵏ)/μ‖∞: the proximal residual of the BCL inner problem (eq. 19)."""
+    worst = 0.0
+    for t in range(c.shape[0]):
+        for i in range(c.shape[1]):
+            worst = _inf_update(worst, c[t, i] - (lams[t, i] - lam_k[t, i]) / mu)
+    for i in range(cT.shape[0]):
+        worst = _inf_update(worst, cT[i] - (lamT[i] - lamT_k[i]) / mu)
+    return worst
+
+
+@njit(cache=True, fastmath=False)
+def merit_value(costs, h, c, cT, lam_k, lamT_k, mu, pdal, lams, lamT, dlams, dlamT, alpha):
+    """Eq. (23): ``f + λᵏᵀc + μ/2‖c‖²``; with ``pdal`` the primal–dual term
+    ``1/(2μ)‖μc − (λ − λᵏ)‖²`` at ``λ = lams + alpha·dlams`` (``alpha = 0``: at ``lams``)."""
+    f = h
+    for t in range(costs.shape[0]):
+        f += costs[t]
+    lin, sq, dual = 0.0, 0.0, 0.0
+    for t in range(c.shape[0]):
+        for i in range(c.shape[1]):
+            ci = c[t, i]
+            lin += lam_k[t, i] * ci
+            sq += ci * ci
+            if pdal:
+                lt = lams[t, i] + alpha * dlams[t, i] if alpha != 0.0 else lams[t, i]
+                r = mu * ci - (lt - lam_k[t, i])
+                dual += r * r
+    for i in range(cT.shape[0]):
+        ci = cT[i]
+        lin += lamT_k[i] * ci
+        sq += ci * ci
+        if pdal:
+            lt = lamT[i] + alpha * dlamT[i] if alpha != 0.0 else lamT[i]
+            r = mu * ci - (lt - lamT_k[i])
+            dual += r * r
+    val = f + lin + 0.5 * mu * sq
+    if pdal:
+        val += 0.5 / mu * dual
+    return val
+
+
+@njit(cache=True, fastmath=False)
+def merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs, dus, pdal, lams, lamT, dlams,
+                       dlamT):
+    """Directional derivative of `merit_value` along (δx, δu[, δλ]) at α = 0.
+
+    ``∇f·δ + πᵀ(C_x δx_t + C_u δu_t + C_y δx_{t+1})`` with ``π = λᵏ + μc`` (PDAL:
+    ``+ r``, ``r = μc − (λ − λᵏ)``, and the dual part ``−rᵀδλ/μ``)."""
+    N, nc, ndx = Cx.shape
+    nu = Cu.shape[2]
+    s, dual = 0.0, 0.0
+    for t in range(N):
+        for j in range(ndx):
+            s += lx[t, j] * dxs[t, j]
+        for j in range(nu):
+            s += lu[t, j] * dus[t, j]
+        for i in range(nc):
+            pi = lam_k[t, i] + mu * c[t, i]
+            if pdal:
+                r = mu * c[t, i] - (lams[t, i] - lam_k[t, i])
+                pi += r
+                dual += r * dlams[t, i]
+            if pi == 0.0:
+                continue
+            g = 0.0
+            for j in range(ndx):
+                g += Cx[t, i, j] * dxs[t, j] + Cy[t, i, j] * dxs[t + 1, j]
+            for j in range(nu):
+                g += Cu[t, i, j] * dus[t, j]
+            s += pi * g
+    for j in range(ndx):
+        g = hx[j]
+        for i in range(CT.shape[0]):
+            piT = lamT_k[i] + mu * cT[i]
+            if pdal:
+                piT += mu * cT[i] - (lamT[i] - lamT_k[i])
+            g += CT[i, j] * piT
+        s += g * dxs[N, j]
+    if pdal:
+        for i in range(cT.shape[0]):
+            dual += (mu * cT[i] - (lamT[i] - lamT_k[i])) * dlamT[i]
+    return s - dual / mu

@@ -17,7 +17,7 @@ bench:
     fatrop_euler:      {solver: fatrop, integrator: euler}
   slow_entries: [ipopt_euler, fatrop_euler]   # one repetition and seeds 0-4 only (seconds per solve)
   scaling:                  # time per iteration vs N on UR5 seed 0, T = 1 s (dt = T / N)
-    entries: [iddp_euler, croco_fddp_euler]
+    entries: [iddp_euler, iddp_variational, croco_fddp_euler]
     N: [10, 20, 50, 100, 200, 500, 1000]
   solo:                     # IDDP on the Solo tasks (no peer supports the contact transcription)
     - {problem: solo8_bowing, integrator: variational_constrained, dt: 0.02}

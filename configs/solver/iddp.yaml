@@ -12,3 +12,4 @@ rho_init: 1.0e-8      # primal proximal weight (eq. 22)
 exact_hessian: true   # lambda . F'' terms (eq. 9); false = Gauss-Newton
 merit: al             # al (eq. 23) | pdal (primal-dual AL)
 hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)
+backend: numba        # numba (compiled kernels + fused CasADi calls) | numpy (the straightforward reference; same iterates)

@@ -1,0 +1,101 @@
+"""Fused, persistent evaluators for a solver's inner loop.
+
+`OCP.derivatives` and `OCP.values` are general: fresh arrays every call, several
+CasADi calls (stages, terminal, the manifold ⊕). Inside an iteration that Python
+glue (binding outputs, splitting blobs, one call per kind) costs ~0.3 ms whatever
+N is, which is what bends time-per-iteration away from linear at small N
+(`make bench`). These evaluators wrap the same one-stage functions — compiled or
+not, exactly as the OCP has them — into a single CasADi MX function per use, with
+their NumPy memory bound once: one trigger per derivative evaluation, one per
+line-search trial. Their outputs are overwritten by the next call.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from problems.ocp import OCP, BufferedFunction, StageDerivatives, StageValues
+
+
+class FusedDerivatives:
+    """All stage and terminal derivatives (as `OCP.derivatives`) in one call."""
+
+    def __init__(self, ocp: OCP, exact_hessian: bool = True):
+        sp, N = ocp.space, ocp.N
+        nx, ndx, nu, nc, nT = sp.nx, sp.ndx, ocp.nu, ocp.nc, ocp.nT
+        stage, term = ocp._derivatives.one_stage(exact_hessian)
+        XS, U = ca.MX.sym("xs", nx, N + 1), ca.MX.sym("us", nu, N)
+        LAM, lamT = ca.MX.sym("lams", nc, N), ca.MX.sym("lamT", nT)
+        P, pT = ca.MX.sym("P", ocp.stage_params.shape[1], N), ca.MX.sym("pT", len(ocp.terminal_params))
+        outs = stage.map(N)(XS[:, :N], U, XS[:, 1:], P, LAM)
+        fn = ca.Function("fused_derivatives", [XS, U, LAM, lamT, P, pT], [*outs, term(XS[:, N], pT, lamT)])
+        self.buf = BufferedFunction(fn, None, persistent=True)
+        self.buf.set_input(4, ocp.stage_params)
+        self.buf.set_input(5, ocp.terminal_params)
+        l, lx, lu, c, Cx, Cu, Cy, H, tb = self.buf.outs
+        tb = tb.reshape(-1)
+        nz = 2 * ndx + nu
+        self._hT, hx, cT, CT, hxx = np.split(tb, np.cumsum([1, ndx, nT, nT * ndx])) # views
+        self.d = StageDerivatives(
+            costs=l[:, 0], c=c, terminal_cost=float("nan"), cT=cT, lx=lx, lu=lu,
+            Cx=Cx.reshape(N, nc, ndx), Cu=Cu.reshape(N, nc, nu), Cy=Cy.reshape(N, nc, ndx), H=H.reshape(N, nz, nz),
+            hx=hx, hxx=hxx.reshape(ndx, ndx), CT=CT.reshape(nT, ndx))
+
+    def __call__(self, xs, us, lams, lamT) -> StageDerivatives:
+        """The derivatives at ``(xs, us)`` with multipliers ``(lams, lamT)`` in the λ·c'' terms.
+        The returned object and its arrays are the same at every call."""
+        b = self.buf
+        b.set_input(0, xs)
+        b.set_input(1, us)
+        b.set_input(2, lams)
+        b.set_input(3, lamT)
+        b.run()
+        self.d.terminal_cost = float(self._hT[0])
+        return self.d
+
+
+class TrialEvaluator:
+    """A line-search trial ``(xs ⊕ αδx, us + αδu)`` and its stage values in one call.
+
+    `set_direction` binds the iterate and the step once per iteration; each call
+    then only sets α. Also returns ``x̄₀ ⊖ x₀(α)``, the initial-state residual there.
+    """
+
+    def __init__(self, ocp: OCP):
+        sp, N = ocp.space, ocp.N
+        nx, ndx, nu = sp.nx, sp.ndx, ocp.nu
+        vals = ocp._values
+        XS, DX = ca.MX.sym("xs", nx, N + 1), ca.MX.sym("dxs", ndx, N + 1)
+        U, DU, alpha = ca.MX.sym("us", nu, N), ca.MX.sym("dus", nu, N), ca.MX.sym("alpha")
+        P, pT = ca.MX.sym("P", ocp.stage_params.shape[1], N), ca.MX.sym("pT", len(ocp.terminal_params))
+        x0 = ca.MX.sym("x0", nx)
+        XT = sp._integrate_fn.map(N + 1)(XS, alpha * DX)
+        UT = U + alpha * DU
+        V = vals.stage_fn.map(N)(XT[:, :N], UT, XT[:, 1:], P)
+        TV = vals.term_fn(XT[:, N], pT)
+        dx0 = sp._difference_fn(XT[:, 0], x0)
+        fn = ca.Function("line_search_trial", [XS, DX, U, DU, alpha, P, pT, x0],
+                         [XT, UT, V[0, :], V[1:, :], TV[0], TV[1:], dx0])
+        self.buf = BufferedFunction(fn, None, persistent=True)
+        for i, value in ((5, ocp.stage_params), (6, ocp.terminal_params), (7, ocp.x0)):
+            self.buf.set_input(i, value)
+        self.xt, self.ut, costs, c, self._h, cT, self._dx0 = self.buf.outs
+        self.v = StageValues(costs=costs.reshape(-1), c=c, terminal_cost=float("nan"), cT=cT.reshape(-1))
+
+    def set_direction(self, xs, dxs, us, dus) -> None:
+        b = self.buf
+        b.set_input(0, xs)
+        b.set_input(1, dxs)
+        b.set_input(2, us)
+        b.set_input(3, dus)
+
+    def __call__(self, alpha: float) -> StageValues:
+        """Stage values at step ``alpha`` (the same object at every call)."""
+        self.buf.ins[4][0] = alpha
+        self.buf.run()
+        self.v.terminal_cost = float(self._h[0, 0])
+        return self.v
+
+    def point(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of the last trial's ``(xs, us, x̄₀ ⊖ x₀)``."""
+        return self.xt.copy(), self.ut.copy(), self._dx0.reshape(-1).copy()
