@@ -20,14 +20,15 @@ another sweeper it is unknown and the line shows ``done/?``.
 
 A run counts as *failed* when its record says ``success: false`` (``error`` when
 the status is ``error``, or when no fresh record was written at all); *cached*
-when its record was reused from ``records_dir`` rather than computed.
+when its record was reused from ``records_dir`` rather than computed; *rejected*
+when `runners.solve` refused its configuration (it writes ``rejected.json`` in the
+run dir instead of a record). ``on_multirun_end`` lists the rejected runs and exits 2.
 """
 from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
+import sys
 import threading
 import time
 from pathlib import Path
@@ -37,8 +38,12 @@ from hydra.core.utils import JobReturn, JobStatus
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from runners.records import write_json_atomic
+
 PROGRESS_DIR = ".progress"
 META = "meta.json"
+#: a job whose configuration runners.solve rejected (it writes REJECTED_FILE instead of a record)
+REJECTED_STATUS, REJECTED_FILE = "rejected", "rejected.json"
 
 # Wall-clock (epoch) time is used on purpose: start and end of a sweep are compared across
 # processes and machines (SLURM), where perf_counter/monotonic clocks are not comparable. These
@@ -87,13 +92,16 @@ def format_duration(seconds: float | None) -> str:
 
 
 def tally(entries: list[dict]) -> dict[str, int]:
-    """Counts of finished runs: done, ok, failed, error, cached."""
+    """Counts of finished runs: done, ok, failed, error, cached, rejected (bad configuration, not run)."""
+    rejected = [e for e in entries if e.get("status") == REJECTED_STATUS]
+    ran = [e for e in entries if e.get("status") != REJECTED_STATUS]
     return {
         "done": len(entries),
-        "ok": sum(bool(e.get("success")) for e in entries),
-        "failed": sum(not e.get("success") for e in entries),
-        "error": sum(e.get("status") in ("error", None) for e in entries),
-        "cached": sum(bool(e.get("cached")) for e in entries),
+        "ok": sum(bool(e.get("success")) for e in ran),
+        "failed": sum(not e.get("success") for e in ran),
+        "error": sum(e.get("status") in ("error", None) for e in ran),
+        "cached": sum(bool(e.get("cached")) for e in ran),
+        "rejected": len(rejected),
     }
 
 
@@ -105,20 +113,13 @@ def progress_line(counts: dict[str, int], total: int | None, elapsed: float, las
         eta = elapsed / done * (total - done) if done else None
     else:
         head, eta = f"[sweep {done}/?]", None
-    line = (f"{head} ok {counts['ok']} | failed {counts['failed']} (error {counts['error']}) | "
+    rejected = f" | rejected {counts['rejected']}" if counts.get("rejected") else ""
+    line = (f"{head} ok {counts['ok']} | failed {counts['failed']} (error {counts['error']}){rejected} | "
             f"cached {counts['cached']} | elapsed {format_duration(elapsed)} | ETA {format_duration(eta)}")
     return f"{line} | {last}" if last else line
 
 
 # -- files --------------------------------------------------------------------------------------------
-
-def _write_json(path: Path, obj: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f)
-    os.replace(tmp, path)
-
 
 def read_state(progress_dir: Path) -> tuple[dict | None, list[dict]]:
     """(meta, finished-job entries) of a sweep's ``.progress`` directory."""
@@ -172,7 +173,7 @@ class SweepProgress(Callback):
         params = OmegaConf.to_container(params, resolve=False) if OmegaConf.is_config(params) else dict(params or {})
         sweeper = str(config.hydra.sweeper.get("_target_", ""))
         total = sweep_size(params, list(config.hydra.overrides.task)) if sweeper.endswith("BasicSweeper") else None
-        _write_json(progress_dir / META, {"total": total, "start": _now()})
+        write_json_atomic(progress_dir / META, {"total": total, "start": _now()})
         print(f"[sweep] {total if total is not None else '?'} runs -> {config.hydra.sweep.dir} "
               f"(launcher: {config.hydra.runtime.choices.get('hydra/launcher')})", flush=True)
         if "submitit" in str(config.hydra.launcher.get("_target_", "")):
@@ -189,6 +190,12 @@ class SweepProgress(Callback):
         print(f"[sweep] finished: {c['done']} runs in {format_duration(_now() - meta['start'])}: "
               f"{c['ok']} succeeded, {c['failed']} failed ({c['error']} errors), {c['cached']} from the cache; "
               f"records in {next((e['records_dir'] for e in entries if e.get('records_dir')), '?')}", flush=True)
+        rejected = [e for e in entries if e.get("status") == REJECTED_STATUS]
+        if rejected:
+            lines = [f"  {' '.join(e.get('overrides') or [])}: {e.get('error')}" for e in rejected]
+            print(f"[sweep] {len(rejected)} run(s) rejected for their configuration (nothing computed for them; "
+                  "every other run's record is written):\n" + "\n".join(lines), file=sys.stderr, flush=True)
+            raise SystemExit(2)
 
     def _start_watcher(self, progress_dir: Path) -> None:
         stop = threading.Event()
@@ -214,18 +221,35 @@ class SweepProgress(Callback):
             return
         start = self._job_start.pop(_job_id(config), 0.0)
         records_dir = _records_dir(config)
-        entry = _record_state(Path(str(config.hydra.runtime.output_dir)), start, records_dir)
+        output_dir = Path(str(config.hydra.runtime.output_dir))
+        entry = _record_state(output_dir, start, records_dir)
         entry["records_dir"] = None if records_dir is None else str(records_dir)
         if job_return.status != JobStatus.COMPLETED:
             entry.update(status=None, success=False)
+        rejection = _rejection(output_dir, start)
+        if rejection is not None:
+            entry.update(status=REJECTED_STATUS, success=False, **rejection)
         entry["job"] = int(config.hydra.job.get("num") or 0)
-        _write_json(progress_dir / f"job-{entry['job']:06d}.json", entry)
+        write_json_atomic(progress_dir / f"job-{entry['job']:06d}.json", entry)
         meta, entries = read_state(progress_dir)
         why = "tolerance" if entry["status"] == "converged" else entry["status"] or "no record"
         outcome = "solved" if entry["success"] else f"fail ({why})"
+        if rejection is not None:
+            outcome = f"rejected: {rejection['error']}"
         last = f"{entry['run_name'] or config.hydra.job.get('override_dirname')}: {outcome}"
         print(progress_line(tally(entries), meta["total"] if meta else None,
                             _now() - (meta["start"] if meta else start), last), flush=True)
+
+
+def _rejection(output_dir: Path, job_start: float) -> dict | None:
+    """``{"error", "overrides"}`` if this job's configuration was rejected (written by runners.solve)."""
+    path = output_dir / REJECTED_FILE
+    try:
+        if path.stat().st_mtime < job_start:  # left over from an earlier sweep in the same dir
+            return None
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
 
 
 def _job_id(config: DictConfig) -> Any:

@@ -126,6 +126,12 @@ def _atomic_write(path: Path, write) -> None:
         raise
 
 
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
+    """Write ``obj`` as JSON, atomically (for small state files that are not records)."""
+    text = json.dumps(to_jsonable(obj)) + "\n"
+    _atomic_write(Path(path), lambda f: f.write(text.encode()))
+
+
 def write_record(path: str | os.PathLike, record: dict) -> None:
     """Validate ``record`` and write it as JSON, atomically (no partial file is ever visible)."""
     record = to_jsonable(record)

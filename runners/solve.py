@@ -3,7 +3,8 @@
     python -m runners.solve problem=ur5_waypoints integrator=euler solver=iddp dt=0.05 seed=3
     python -m runners.solve -m problem=ur5_waypoints seed=0,1 dt=0.05,0.1     # a sweep
 
-Steps: validate the configuration (exit 2 with a message naming the bad key),
+Steps: validate the configuration (exit 2 with a message naming the bad key; in a
+sweep the other runs go on and the sweep exits 2 at the end, listing the rejected ones),
 build problem / integrator / solver from their ``_target_``, look the record up
 in the cache (``records_dir/<key>.json``; reused unless its status is ``error``
 or ``force=true``), time the solve call alone, score the returned trajectory
@@ -39,6 +40,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from runners import records
 from runners.metrics import evaluate
+from runners.progress import REJECTED_FILE
 
 #: top-level keys that change how a run is executed or reported, not what is computed
 _RUNTIME_KEYS = {"problem", "integrator", "solver", "method", "experiment", "dt", "seed", "force", "records_dir",
@@ -315,13 +317,26 @@ def _finish(rec: dict, result, cache_dir: Path, run_dir: Path) -> dict:
     return records.to_jsonable(rec)
 
 
+def _in_multirun() -> bool:
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
 @hydra.main(config_path="../configs", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     try:
         run(cfg)
     except ConfigError as e:
         print(f"config error: {e}", file=sys.stderr, flush=True)
-        raise SystemExit(2) from None
+        if not _in_multirun():
+            raise SystemExit(2) from None
+        # inside a sweep, one bad combination (e.g. a dt that does not divide T) must not stop the
+        # others: the job says why it was rejected, the sweep goes on and exits 2 at the end
+        # (runners/progress.py), with every valid run's record written
+        hc = HydraConfig.get()
+        records.write_json_atomic(Path(hc.runtime.output_dir) / REJECTED_FILE,
+                                  {"error": str(e), "overrides": list(hc.overrides.task)})
 
 
 if __name__ == "__main__":

@@ -142,10 +142,13 @@ def test_progress_line():
                {"success": False, "status": None, "cached": False},
                {"success": False, "status": "error", "cached": False}]
     counts = progress.tally(entries)
-    assert counts == {"done": 4, "ok": 1, "failed": 3, "error": 2, "cached": 1}
+    assert counts == {"done": 4, "ok": 1, "failed": 3, "error": 2, "cached": 1, "rejected": 0}
     line = progress.progress_line(counts, 10, 40.0, "run-x: solved")
     assert line == ("[sweep 4/10 40%] ok 1 | failed 3 (error 2) | cached 1 | elapsed 40s | ETA 1m00s "
                     "| run-x: solved")
+    counts = progress.tally(entries + [{"success": False, "status": "rejected", "cached": False}])
+    assert counts == {"done": 5, "ok": 1, "failed": 3, "error": 2, "cached": 1, "rejected": 1}
+    assert "failed 3 (error 2) | rejected 1 | cached 1" in progress.progress_line(counts, 10, 50.0)
     assert progress.progress_line(counts, None, 5.0).startswith("[sweep 4/?] ")
     assert [progress.format_duration(s) for s in (None, 5, 65, 3725)] == ["?", "5s", "1m05s", "1h02m"]
 

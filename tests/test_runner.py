@@ -209,3 +209,14 @@ def test_multirun_then_collect(tmp_path):
     assert df["success"].dtype == bool and df["cost"].dtype == float
     T = read_record(next((tmp_path / "rec").glob("*.json")))["config"]["options"]["problem"]["T"]
     assert (df["N"] == (T / df["dt"]).round().astype(int)).all()
+
+
+def test_rejected_combination_does_not_stop_the_sweep(tmp_path):
+    """dt=0.03 does not divide T = 1 s: that job is rejected, the other two are solved and
+    recorded, and the sweep exits 2 at the end naming the rejected override and the key."""
+    proc = solve(tmp_path, "problem=acrobot", "dt=0.1,0.03,0.2", "solver.max_iter=1", multirun=True)
+    assert proc.returncode == 2, proc.stderr
+    assert len(list((tmp_path / "rec").glob("*.json"))) == 2
+    assert sorted(read_record(p)["config"]["dt"] for p in (tmp_path / "sweep").glob("*/record.json")) == [0.1, 0.2]
+    assert "1 run(s) rejected" in proc.stderr and "dt=0.03" in proc.stderr and "problem.T" in proc.stderr
+    assert "rejected 1" in proc.stdout
