@@ -236,21 +236,26 @@ def linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dl
 @njit(cache=True, fastmath=False)
 def constraint_directional(Cx, Cu, Cy, w, dxs, dus):
     """Σ_t w_tᵀ (C_x δx_t + C_u δu_t + C_y δx_{t+1}): the constraint part of a merit slope."""
-    N, nc, ndx = Cx.shape
-    nu = Cu.shape[2]
+    N, nc = Cx.shape[0], Cx.shape[1]
     total = 0.0
     for t in range(N):
         for i in range(nc):
             wi = w[t, i]
             if wi == 0.0:
                 continue
-            s = 0.0
-            for j in range(ndx):
-                s += Cx[t, i, j] * dxs[t, j] + Cy[t, i, j] * dxs[t + 1, j]
-            for j in range(nu):
-                s += Cu[t, i, j] * dus[t, j]
-            total += wi * s
+            total += wi * _row_step(Cx, Cu, Cy, t, i, dxs, dus)
     return total
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _row_step(Cx, Cu, Cy, t, i, dxs, dus):
+    """Row i of C_x δx_t + C_u δu_t + C_y δx_{t+1}."""
+    s = 0.0
+    for j in range(Cx.shape[2]):
+        s += Cx[t, i, j] * dxs[t, j] + Cy[t, i, j] * dxs[t + 1, j]
+    for j in range(Cu.shape[2]):
+        s += Cu[t, i, j] * dus[t, j]
+    return s
 
 
 @njit(cache=True, fastmath=False)
@@ -370,12 +375,7 @@ def merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs
                 dual += r * dlams[t, i]
             if pi == 0.0:
                 continue
-            g = 0.0
-            for j in range(ndx):
-                g += Cx[t, i, j] * dxs[t, j] + Cy[t, i, j] * dxs[t + 1, j]
-            for j in range(nu):
-                g += Cu[t, i, j] * dus[t, j]
-            s += pi * g
+            s += pi * _row_step(Cx, Cu, Cy, t, i, dxs, dus)
     for j in range(ndx):
         g = hx[j]
         for i in range(CT.shape[0]):

@@ -1,0 +1,50 @@
+"""`runners.bench`'s arithmetic and its report, on synthetic measurements (no timing here)."""
+import json
+import math
+
+import pytest
+
+from runners import bench
+
+
+def test_loglog_slope_and_linear_fit_recover_known_laws():
+    power = [(n, 2e-6 * n ** 1.5) for n in (10, 20, 50, 100, 1000)]
+    assert bench.loglog_slope(power) == pytest.approx(1.5, abs=1e-12)
+    assert bench.loglog_slope(power, n_min=100) == pytest.approx(1.5, abs=1e-12)
+    affine = [(n, 5e-4 + 3e-5 * n) for n in (10, 20, 50, 100, 1000)]
+    a, b = bench.linear_fit(affine)
+    assert a == pytest.approx(5e-4, rel=1e-9) and b == pytest.approx(3e-5, rel=1e-9)
+    assert bench.loglog_slope(affine) < 0.9  # a fixed cost bends the log-log line
+
+
+def _row(label, dt, seed, per_iter, success=True):
+    return {"label": label, "dt": dt, "N": round(1 / dt), "seed": seed, "rep": 0, "status": "converged",
+            "success": success, "iterations": 10, "solve_s": 10 * per_iter, "per_iter_s": per_iter,
+            "phases": {"derivatives": per_iter / 2, "backward_pass": per_iter / 4, "linear_rollout": 0.0,
+                       "line_search": per_iter / 8}}
+
+
+def test_report_only_regenerates_bench_md_from_raw_measurements(tmp_path):
+    cfg = {"problem": "ur5_waypoints", "seeds": [0, 1], "dts": [0.01, 0.1], "repeats": 1,
+           "reference": "croco_fddp_euler",
+           "entries": {"iddp_euler": {}, "iddp_variational": {}, "croco_fddp_euler": {}}}
+    rows = []
+    for seed in (0, 1):
+        for dt, base in ((0.01, 3e-3), (0.1, 4e-4)):
+            rows += [_row("iddp_euler", dt, seed, 0.8 * base), _row("iddp_variational", dt, seed, 1.2 * base),
+                     _row("croco_fddp_euler", dt, seed, base, success=False)]
+    scal = {"iddp_euler": [[n, 1e-5 + 3e-5 * n] for n in (10, 100, 1000)]}
+    raw = tmp_path / "bench.json"
+    raw.write_text(json.dumps({"cfg": cfg, "rows": rows, "scaling": scal, "solo": [], "elapsed_s": 60.0,
+                               "date": "2026-12-13T04:00:00+00:00"}))
+    out, figs = tmp_path / "BENCH.md", tmp_path / "figures"
+    assert bench.main(["--report-only", "--raw", str(raw), "--out", str(out), "--figures", str(figs)]) == 0
+    text = out.read_text()
+    assert "2026-12-13 04:00 UTC" in text
+    assert "per-iteration ratio IDDP-Euler / Crocoddyl-FDDP-Euler at N=100: 0.800" in text
+    assert "per-iteration ratio IDDP-variational / Crocoddyl-FDDP-Euler at N=100: 1.200" in text
+    slope = bench.loglog_slope([tuple(p) for p in scal["iddp_euler"]])
+    assert f"slope iddp_euler: {slope:.3f} (all N)" in text and ("NOT linear" in text) == (abs(slope - 1) > 0.1)
+    assert "| croco_fddp_euler | 0.0" in text and "| 0/4 | 4/4 |" in text
+    assert (figs / "bench_scaling.png").exists() and (figs / "bench_profile.png").exists()
+    assert math.isfinite(slope)
