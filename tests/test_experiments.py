@@ -149,14 +149,14 @@ def test_progress_line():
     counts = progress.tally(entries + [{"success": False, "status": "rejected", "cached": False}])
     assert counts == {"done": 5, "ok": 1, "failed": 3, "error": 2, "cached": 1, "rejected": 1}
     assert "failed 3 (error 2) | rejected 1 | cached 1" in progress.progress_line(counts, 10, 50.0)
-    assert progress.progress_line(counts, None, 5.0).startswith("[sweep 4/?] ")
+    assert progress.progress_line(counts, None, 5.0).startswith("[sweep 5/?] ")
     assert [progress.format_duration(s) for s in (None, 5, 65, 3725)] == ["?", "5s", "1m05s", "1h02m"]
 
 
 def test_progress_state_files(tmp_path: Path):
     d = tmp_path / progress.PROGRESS_DIR
-    progress._write_json(d / progress.META, {"total": 3, "start": 0.0})
-    progress._write_json(d / "job-000001.json", {"success": True, "status": "converged", "cached": False})
+    progress.write_json_atomic(d / progress.META, {"total": 3, "start": 0.0})
+    progress.write_json_atomic(d / "job-000001.json", {"success": True, "status": "converged", "cached": False})
     (d / "job-000002.json").write_text("{half")  # a file being written by another process: skipped
     meta, entries = progress.read_state(d)
     assert meta["total"] == 3 and len(entries) == 1
