@@ -27,6 +27,9 @@ DEFAULT_INSTANCE = ("problem", "dt", "seed")
 ITER_LIMIT = 500
 SHIFT_ITERATIONS = 10.0
 SHIFT_TIME_S = 1.0
+#: the time solvers are compared by: each plug-in's own timing of its solve call (no transcription,
+#: no code loading; ``wall_time_s`` has those too)
+SOLVE_TIME = "solve_time_s"
 
 
 def shifted_geometric_mean(values, shift: float) -> float:
@@ -63,32 +66,37 @@ def at_limit(df: pd.DataFrame, column: str, limit: float) -> pd.Series:
 
 def summary(df: pd.DataFrame, by: Sequence[str] = DEFAULT_GROUP, *, iter_limit: float = ITER_LIMIT,
             time_limit: float | None = None, shift_iterations: float = SHIFT_ITERATIONS,
-            shift_time_s: float = SHIFT_TIME_S) -> pd.DataFrame:
+            shift_time_s: float = SHIFT_TIME_S, time_column: str = SOLVE_TIME) -> pd.DataFrame:
     """Per group: ``n_runs, n_success, n_failed, n_error, success_rate, sgm_iterations, sgm_time_s``,
-    and ``median_time_s`` (the measured wall times of all runs, failures as they are).
+    ``median_time_s`` (the measured times of all runs, failures as they are) and
+    ``median_wall_time_s`` (the whole plug-in call: transcription, code loading and solve).
 
-    Failed runs count ``iter_limit`` iterations and ``time_limit`` seconds (default: the longest
-    wall time of any run in ``df``, i.e. the slowest observed solve), or their own value if larger.
+    Times are ``time_column``: by default each solver's own timing of its solve, the number to
+    compare solvers by. Failed runs count ``iter_limit`` iterations and ``time_limit`` seconds
+    (default: the longest time of any run in ``df``, i.e. the slowest observed solve), or their
+    own value if larger.
     """
+    times = df[time_column].astype(float)
     if time_limit is None:
-        wall = df["wall_time_s"].astype(float)
-        time_limit = float(np.nanmax(wall)) if wall.notna().any() else 0.0
-    work = df.assign(_iters=at_limit(df, "iterations", iter_limit), _time=at_limit(df, "wall_time_s", time_limit))
+        time_limit = float(np.nanmax(times)) if times.notna().any() else 0.0
+    work = df.assign(_t=times)
+    work = work.assign(_iters=at_limit(work, "iterations", iter_limit), _time=at_limit(work, "_t", time_limit))
     rows = []
     for key, g in _groups(work, by):
         key = key if isinstance(key, tuple) else (key,)
         n, k = len(g), int(g["success"].sum())
+        wall = g["wall_time_s"].astype(float) if "wall_time_s" in g else pd.Series(np.nan, index=g.index)
         rows.append({**dict(zip(by, key)), "n_runs": n, "n_success": k, "n_failed": n - k,
                      "n_error": int((g["status"] == "error").sum()), "success_rate": k / n,
                      "sgm_iterations": shifted_geometric_mean(g["_iters"], shift_iterations),
                      "sgm_time_s": shifted_geometric_mean(g["_time"], shift_time_s),
-                     "median_time_s": float(g["wall_time_s"].astype(float).median())})
+                     "median_time_s": float(g["_t"].median()), "median_wall_time_s": float(wall.median())})
     cols = [*by, "n_runs", "n_success", "n_failed", "n_error", "success_rate", "sgm_iterations", "sgm_time_s",
-            "median_time_s"]
+            "median_time_s", "median_wall_time_s"]
     return pd.DataFrame(rows, columns=cols)
 
 
-def performance_ratios(df: pd.DataFrame, metric: str = "wall_time_s", by: Sequence[str] = DEFAULT_GROUP,
+def performance_ratios(df: pd.DataFrame, metric: str = SOLVE_TIME, by: Sequence[str] = DEFAULT_GROUP,
                        instance: Sequence[str] = DEFAULT_INSTANCE) -> pd.DataFrame:
     """Columns ``*instance, *by, ratio``: a solved run's ``metric`` over the best solved run of the
     same instance (≥ 1); ∞ for a failed run or an instance nobody solved."""
@@ -103,7 +111,7 @@ def performance_ratios(df: pd.DataFrame, metric: str = "wall_time_s", by: Sequen
     return work[cols + ["ratio"]].reset_index(drop=True)
 
 
-def performance_profile(df: pd.DataFrame, metric: str = "wall_time_s", by: Sequence[str] = DEFAULT_GROUP,
+def performance_profile(df: pd.DataFrame, metric: str = SOLVE_TIME, by: Sequence[str] = DEFAULT_GROUP,
                         instance: Sequence[str] = DEFAULT_INSTANCE, taus=None) -> pd.DataFrame:
     """Columns ``*by, tau, fraction``: fraction of the group's instances solved within τ × best."""
     ratios = performance_ratios(df, metric, by, instance)

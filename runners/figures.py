@@ -6,7 +6,7 @@
   ``‖c‖∞`` (dynamics included) and dual residual ``‖∇L‖∞`` per iteration, log scale (paper Fig. 1).
 * ``figure2.png`` — Solo-8 bowing, IDDP + constrained variational integrator: the same (paper Fig. 2).
 * ``convergence_profile.png`` — UR5 grid (Table I runs and peers): fraction of runs solved within
-  k iterations per method, and the performance profile on wall time (fraction solved within τ × best).
+  k iterations per method, and the performance profile on solve time (fraction solved within τ × best).
 
 The traces are read from the records (``records_dir/<key>.json``); the DataFrame only says which
 record. A run that is missing or failed still gets a figure that says so (the pipeline never
@@ -94,7 +94,7 @@ def plot_trace(fig_spec: TraceFigure, run: pd.Series | None, records_dir: str | 
             trace, rec = [], {"status": run["status"], "message": f"record unreadable: {e}"}
         status = run["status"]
         outcome = "solved" if bool(run["success"]) else f"fail ({status})"
-        desc = f"{outcome}, {int(run['iterations'])} iterations, {run['wall_time_s']:.2f} s"
+        desc = f"{outcome}, {int(run['iterations'])} iterations, {solve_and_wall(run)}"
         primal, dual = _series(trace, "primal_residual"), _series(trace, "dual_residual")
         if not len(trace) or not (np.isfinite(primal).any() or np.isfinite(dual).any()):
             msg = (rec.get("message") or "").splitlines()[0][:90] if rec.get("message") else ""
@@ -138,8 +138,14 @@ def method_label(solver: str, integrator: str) -> str:
     return f"{solver} / {integrator}"
 
 
+def solve_and_wall(run) -> str:
+    """``0.054 s solve (0.54 s wall)``: the solver's own timing, then the whole plug-in call."""
+    return f"{float(run['solve_time_s']):.3g} s solve ({float(run['wall_time_s']):.2f} s wall)"
+
+
 def plot_convergence_profile(df: pd.DataFrame, path: str | Path, any_options: bool = False) -> str:
-    """Fraction of UR5 grid runs solved vs iterations, and the wall-time performance profile."""
+    """Fraction of UR5 grid runs solved vs iterations, and the solve-time performance profile
+    (each plug-in's timing of its solve call: problem transcription and code loading excluded)."""
     methods = (*tables.PAPER_METHODS, *tables.PEER_METHODS)
     runs = tables.protocol_runs(df, methods, any_options=any_options)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4), dpi=150)
@@ -150,7 +156,7 @@ def plot_convergence_profile(df: pd.DataFrame, path: str | Path, any_options: bo
     else:
         by = ("solver", "integrator")
         conv = aggregate.convergence_profile(runs, by=by, budget=np.arange(0, aggregate.ITER_LIMIT + 1))
-        perf = aggregate.performance_profile(runs, metric="wall_time_s", by=by, instance=("dt", "seed"))
+        perf = aggregate.performance_profile(runs, metric=aggregate.SOLVE_TIME, by=by, instance=("dt", "seed"))
         styles = {}
         for i, m in enumerate(methods):
             styles[(m.solver, m.integrator)] = (f"C{i}", "-" if m in tables.PAPER_METHODS else "--")
@@ -175,9 +181,9 @@ def plot_convergence_profile(df: pd.DataFrame, path: str | Path, any_options: bo
             ax2.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x:g}"))
             ax2.xaxis.set_minor_formatter(matplotlib.ticker.FuncFormatter(
                 lambda x, _: f"{x:g}" if f"{x:g}"[0] in "25" else ""))
-        ax2.set_xlabel(r"$\tau$ (wall time / best wall time on the instance)")
+        ax2.set_xlabel(r"$\tau$ (solve time / best solve time on the instance)")
         ax2.set_ylabel(r"fraction of instances solved within $\tau\times$best")
-        ax2.set_title("Performance profile (wall time)", fontsize=10)
+        ax2.set_title("Performance profile (solve time)", fontsize=10)
         for ax in (ax1, ax2):
             ax.set_ylim(-0.02, 1.02)
             ax.grid(True, alpha=0.3)

@@ -218,13 +218,15 @@ def aggregate_section(df: pd.DataFrame) -> list[str]:
     s = aggregate.summary(runs, by=("solver", "integrator"))
     lines.append(f"Shifted geometric means (shift {aggregate.SHIFT_ITERATIONS:g} iterations, "
                  f"{aggregate.SHIFT_TIME_S:g} s), failed runs counted at the limit ({aggregate.ITER_LIMIT} "
-                 "iterations, the slowest observed wall time); all Δt and seeds of the grid. The median wall time "
-                 "is measured, failures included as they ran.")
-    lines += ["", md_table(["method", "runs", "solved", "errors", "success rate", "sgm iterations", "sgm time [s]",
-                            "median wall time [s]"],
+                 "iterations, the slowest observed solve time); all Δt and seeds of the grid. Times are solve "
+                 "times: each plug-in times its own solve call, without transcribing the problem or loading "
+                 "compiled code; the wall time (the whole plug-in call, building included) is beside it. Medians "
+                 "are measured, failures included as they ran.")
+    lines += ["", md_table(["method", "runs", "solved", "errors", "success rate", "sgm iterations",
+                            "sgm solve time [s]", "median solve time [s]", "median wall time [s]"],
                            [[figures.method_label(r.solver, r.integrator), str(r.n_runs), str(r.n_success),
                              str(r.n_error), f"{r.success_rate:.2f}", f"{r.sgm_iterations:.1f}", f"{r.sgm_time_s:.3f}",
-                             f"{r.median_time_s:.3f}"]
+                             f"{r.median_time_s:.3f}", f"{r.median_wall_time_s:.3f}"]
                             for r in s.itertuples()], align_right_from=1)]
     return lines
 
@@ -316,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         run = figures.select_run(df, spec)
         notes[spec.name] = "not run" if run is None else (
             ("solved" if bool(run["success"]) else f"fail ({run['status']})")
-            + f" in {int(run['iterations'])} iterations, {run['wall_time_s']:.2f} s")
+            + f" in {int(run['iterations'])} iterations, {figures.solve_and_wall(run)}")
     text = build_report(df, args.records, figure_notes=notes)
     records._atomic_write(Path(args.out), lambda f: f.write(text.encode()))
     print(f"-> {args.out} ({len(df)} runs)")

@@ -60,6 +60,7 @@ iterate the direction was computed at, ``dual_residual`` = the stopping criterio
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -714,4 +715,11 @@ class DDP(Solver):
                          compile=self.compile, cache_dir=self.cache_dir)
         xs, us = initial_guess(spec, ocp)
         gn = ResidualGaussNewton(spec, ocp, dt, self.penalty_weight) if self.ddp_options.hessian == "residual" else None
-        return solve(ocp, xs, us, self.dynamics(spec, integrator, dt), self.ddp_options, callback=callback, gn=gn)
+        dynamics = self.dynamics(spec, integrator, dt)
+        # build (or load the compiled) evaluation functions before the clock starts, as every plug-in does
+        ocp.values(xs, us)
+        ocp.derivatives(xs, us, np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT), exact_hessian=False)
+        t0 = time.perf_counter()
+        result = solve(ocp, xs, us, dynamics, self.ddp_options, callback=callback, gn=gn)
+        result.timings["solve"] = time.perf_counter() - t0
+        return result

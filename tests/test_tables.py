@@ -28,7 +28,7 @@ def make_record(method: str, dt: float, seed: int, *, status="converged", succes
         "cost": None if status == "error" else cost, "max_constraint_violation": None if status == "error" else cv,
         "constraint_errors": {}, "max_dynamics_defect": 0.0, "initial_state_defect": 0.0,
         "energy_residual": None if status == "error" else energy, "final_joint_speed": 0.0,
-        "wall_time_s": wall, "time_per_iter_s": wall / max(iterations, 1), "trace": [],
+        "wall_time_s": wall, "solve_time_s": wall, "time_per_iter_s": wall / max(iterations, 1), "trace": [],
         "message": "RuntimeError: boom" if status == "error" else "",
         "provenance": {"date": date, "git_sha": "abc", "code_version": version, "hostname": "h", "cpu": "cpu",
                        "n_cpus": 2, "packages": {"numpy": "2"}},

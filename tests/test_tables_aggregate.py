@@ -9,10 +9,10 @@ from runners import aggregate
 
 
 def runs(rows):
-    """rows: (solver, dt, seed, success, iterations, wall)"""
+    """rows: (solver, dt, seed, success, iterations, solve time); the wall time adds 10 s of building"""
     return pd.DataFrame([{"problem": "p", "solver": s, "integrator": "euler", "dt": dt, "seed": seed,
                           "success": ok, "status": "converged" if ok else "max_iter", "iterations": it,
-                          "wall_time_s": w} for s, dt, seed, ok, it, w in rows])
+                          "solve_time_s": w, "wall_time_s": w + 10.0} for s, dt, seed, ok, it, w in rows])
 
 
 def test_shifted_geometric_mean():
@@ -35,6 +35,10 @@ def test_summary_counts_failures_at_the_limit():
     assert a.sgm_time_s == pytest.approx(math.sqrt(2 * 5) - 1)
     assert b.sgm_iterations == pytest.approx(20)
     assert a.median_time_s == pytest.approx(0.75)  # measured times, the failure as it ran
+    assert a.median_wall_time_s == pytest.approx(10.75)
+    # by wall time instead: the same means of other numbers
+    w = aggregate.summary(df, by=("solver",), time_limit=14.0, shift_time_s=1, time_column="wall_time_s")
+    assert w.set_index("solver").loc["a", "sgm_time_s"] == pytest.approx(math.sqrt(12 * 15) - 1)
     # default time limit: the slowest observed run (2.0 s)
     s2 = aggregate.summary(df, by=("solver",), shift_time_s=1).set_index("solver")
     assert s2.loc["a", "sgm_time_s"] == pytest.approx(math.sqrt(2 * 3) - 1)
