@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 STAMP   := .venv/.installed
 SHELL   := /bin/bash
 
-.PHONY: venv test unit run tables sweep collect regress regress-update bench gl clean
+.PHONY: venv test run tables sweep collect regress regress-update bench gl clean
 
 venv: $(STAMP)
 

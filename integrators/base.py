@@ -19,7 +19,7 @@ class Integrator(ABC):
         return robot.state_space()
 
     def initial_state(self, robot, spec) -> np.ndarray:
-        return spec.x0
+        return np.asarray(spec.x0, float)
 
     @abstractmethod
     def residual_expr(self, robot, spec, x, u, y, dt):

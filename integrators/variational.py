@@ -90,9 +90,6 @@ class VariationalIntegrator(Integrator):
         _, _, kin, dyn = self._residual_rows(robot, x, u, y, dt)
         return ca.vertcat(kin, dyn)
 
-    def initial_state(self, robot, spec) -> np.ndarray:
-        return np.asarray(spec.x0, float)
-
 
 class ConstrainedVariationalIntegrator(VariationalIntegrator):
     """Eq. (31): the DEL with contact impulses ``dt Dφ(q_k)ᵀ λ_{k+1}`` (λ a force) and the holonomic

@@ -22,18 +22,23 @@ DEFAULT_CACHE = Path(os.environ.get("IDDP_BENCH_CACHE", Path.home() / ".cache" /
 COMPILE_LOG: dict[str, float] = {}
 
 
-def cache_key(fn: ca.Function) -> str:
-    """Stable identifier of a CasADi function's computation graph."""
-    h = hashlib.sha256(fn.serialize().encode() if isinstance(fn.serialize(), str) else fn.serialize())
+DEFAULT_FLAGS = "-O1"
+
+
+def cache_key(fn: ca.Function, flags: str = DEFAULT_FLAGS) -> str:
+    """Stable identifier of a CasADi function's computation graph (and of non-default compiler flags)."""
+    h = hashlib.sha256(fn.serialize().encode())
     h.update(ca.__version__.encode())
+    if flags != DEFAULT_FLAGS:  # the default is left out so existing caches stay valid
+        h.update(flags.encode())
     return h.hexdigest()[:24]
 
 
-def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = "-O1") -> ca.Function:
+def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = DEFAULT_FLAGS) -> ca.Function:
     """Return ``fn`` as an external compiled function, building it if it is not cached."""
     cache = Path(cache_dir) if cache_dir else DEFAULT_CACHE
     cache.mkdir(parents=True, exist_ok=True)
-    key = cache_key(fn)
+    key = cache_key(fn, flags)
     lib = cache / f"{fn.name()}_{key}.so"
     if not lib.exists():
         t0 = time.perf_counter()

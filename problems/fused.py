@@ -14,7 +14,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from problems.ocp import OCP, BufferedFunction, StageDerivatives, StageValues
+from problems.ocp import OCP, BufferedFunction, StageDerivatives, StageValues, stage_derivatives
 
 
 class FusedDerivatives:
@@ -22,7 +22,7 @@ class FusedDerivatives:
 
     def __init__(self, ocp: OCP, exact_hessian: bool = True):
         sp, N = ocp.space, ocp.N
-        nx, ndx, nu, nc, nT = sp.nx, sp.ndx, ocp.nu, ocp.nc, ocp.nT
+        nx, nu, nc, nT = sp.nx, ocp.nu, ocp.nc, ocp.nT
         stage, term = ocp._derivatives.one_stage(exact_hessian)
         XS, U = ca.MX.sym("xs", nx, N + 1), ca.MX.sym("us", nu, N)
         LAM, lamT = ca.MX.sym("lams", nc, N), ca.MX.sym("lamT", nT)
@@ -32,14 +32,9 @@ class FusedDerivatives:
         self.buf = BufferedFunction(fn, None, persistent=True)
         self.buf.set_input(4, ocp.stage_params)
         self.buf.set_input(5, ocp.terminal_params)
-        l, lx, lu, c, Cx, Cu, Cy, H, tb = self.buf.outs
-        tb = tb.reshape(-1)
-        nz = 2 * ndx + nu
-        self._hT, hx, cT, CT, hxx = np.split(tb, np.cumsum([1, ndx, nT, nT * ndx])) # views
-        self.d = StageDerivatives(
-            costs=l[:, 0], c=c, terminal_cost=float("nan"), cT=cT, lx=lx, lu=lu,
-            Cx=Cx.reshape(N, nc, ndx), Cu=Cu.reshape(N, nc, nu), Cy=Cy.reshape(N, nc, ndx), H=H.reshape(N, nz, nz),
-            hx=hx, hxx=hxx.reshape(ndx, ndx), CT=CT.reshape(nT, ndx))
+        *stage_outs, terminal = self.buf.outs
+        self.d = stage_derivatives(stage_outs, terminal, ocp._derivatives.dims, N)  # views of the bound outputs
+        self._hT = terminal.reshape(-1)[:1]
 
     def __call__(self, xs, us, lams, lamT) -> StageDerivatives:
         """The derivatives at ``(xs, us)`` with multipliers ``(lams, lamT)`` in the λ·c'' terms.

@@ -129,9 +129,6 @@ class OCP:
             self._fused["trial"] = TrialEvaluator(self)
         return self._fused["trial"]
 
-    def rows(self, label: str) -> np.ndarray:
-        """Indices of the stage-constraint rows carrying ``label``."""
-        return np.array([i for i, lab in enumerate(self.constraint_labels) if lab == label], int)
 
 
 def _symbols(ocp: OCP) -> dict:
@@ -225,6 +222,19 @@ class _BatchedValues:
         return StageValues(costs=out[:, 0].copy(), c=out[:, 1:].copy(), terminal_cost=float(outT[0]), cT=outT[1:].copy())
 
 
+def stage_derivatives(stage_outs: list[np.ndarray], terminal: np.ndarray, dims: tuple, N: int) -> StageDerivatives:
+    """`StageDerivatives` viewing the outputs of a derivative evaluation: the eight per-stage
+    arrays ``(ℓ, ℓ_x, ℓ_u, c, C_x, C_u, C_y, H)`` and the terminal blob ``[h, h_x, c_N, C_N, h_xx]``."""
+    nx, ndx, nu, nc, nT = dims
+    l, lx, lu, c, Cx, Cu, Cy, H = stage_outs
+    hT, hx, cT, CT, hxx = np.split(terminal.reshape(-1), np.cumsum([1, ndx, nT, nT * ndx]))
+    nz = 2 * ndx + nu
+    return StageDerivatives(
+        costs=l[:, 0], c=c, terminal_cost=float(hT[0]), cT=cT, lx=lx, lu=lu,
+        Cx=Cx.reshape(N, nc, ndx), Cu=Cu.reshape(N, nc, nu), Cy=Cy.reshape(N, nc, ndx), H=H.reshape(N, nz, nz),
+        hx=hx, hxx=hxx.reshape(ndx, ndx), CT=CT.reshape(nT, ndx))
+
+
 class _BatchedDerivatives:
     """First and second derivatives of all stages in tangent coordinates: one mapped call."""
 
@@ -240,32 +250,39 @@ class _BatchedDerivatives:
         xe, ue, ye = sp.integrate_sym(x, dx), u + du, sp.integrate_sym(y, dy)
         le = ocp.stage_cost(xe, ue, p)
         ce = ocp.stage_constraint(xe, ue, ye, p)
-        Jc, gl = ca.jacobian(ce, z), ca.gradient(le, z)
         xT = sp.integrate_sym(x, dx)
-        hT, cTe = ocp.terminal_cost(xT, pT), ocp.terminal_constraint(xT, pT)
-        self.stage, self.term = {}, {}
-        for exact in (True, False):
-            tag = "exact" if exact else "gn"
-            Hz = ca.hessian(le + ca.dot(lam, ce) if exact else le, z)[0]
-            # one output per quantity: each lands in its own contiguous array (views, no copies)
-            outs = [le, gl[:ndx], gl[ndx:ndx + nu], ce, ca.vec(Jc[:, :ndx].T), ca.vec(Jc[:, ndx:ndx + nu].T),
-                    ca.vec(Jc[:, ndx + nu:].T), ca.vec(Hz)]
-            outs = [ca.densify(o) for o in ca.substitute(outs, [z], [ca.DM.zeros(z.shape)])]
-            self.stage[exact] = (ca.Function(f"stage_der_{tag}", [x, u, y, p, lam], outs), ocp.N)
-            HT = ca.hessian(hT + ca.dot(lamT, cTe) if exact else hT, dx)[0]
-            outT = ca.vertcat(hT, ca.gradient(hT, dx), cTe, ca.vec(ca.jacobian(cTe, dx).T), ca.vec(HT))
-            outT = ca.substitute(outT, dx, ca.DM.zeros(ndx))
-            self.term[exact] = ca.Function(f"term_der_{tag}", [x, pT, lamT], [ca.densify(outT)])
+        # the symbolic pieces; each Hessian variant (exact / Gauss–Newton) is built on first use
+        self._sym = dict(x=x, y=y, u=u, p=p, pT=pT, lam=lam, lamT=lamT, dx=dx, z=z, le=le, ce=ce,
+                         Jc=ca.jacobian(ce, z), gl=ca.gradient(le, z),
+                         hT=ocp.terminal_cost(xT, pT), cTe=ocp.terminal_constraint(xT, pT))
         self._ready: dict[bool, tuple] = {}
         self._compiled: dict[bool, tuple] = {}
         self.P, self.pT = ocp.stage_params, ocp.terminal_params
 
+    def symbolic(self, exact: bool) -> tuple[ca.Function, ca.Function]:
+        """The one-stage ``(x, u, y, p, λ) -> (ℓ, ℓ_x, ℓ_u, c, C_x, C_u, C_y, H)`` and terminal
+        ``(x, p_T, λ_N) -> [h, h_x, c_N, C_N, h_xx]`` functions (H: exact λ·c'' or Gauss–Newton)."""
+        S = self._sym
+        ndx, nu = self.dims[1], self.dims[2]
+        z, le, ce, Jc, gl, dx, hT, cTe = (S[k] for k in ("z", "le", "ce", "Jc", "gl", "dx", "hT", "cTe"))
+        tag = "exact" if exact else "gn"
+        Hz = ca.hessian(le + ca.dot(S["lam"], ce) if exact else le, z)[0]
+        # one output per quantity: each lands in its own contiguous array (views, no copies)
+        outs = [le, gl[:ndx], gl[ndx:ndx + nu], ce, ca.vec(Jc[:, :ndx].T), ca.vec(Jc[:, ndx:ndx + nu].T),
+                ca.vec(Jc[:, ndx + nu:].T), ca.vec(Hz)]
+        outs = [ca.densify(o) for o in ca.substitute(outs, [z], [ca.DM.zeros(z.shape)])]
+        stage = ca.Function(f"stage_der_{tag}", [S["x"], S["u"], S["y"], S["p"], S["lam"]], outs)
+        HT = ca.hessian(hT + ca.dot(S["lamT"], cTe) if exact else hT, dx)[0]
+        outT = ca.vertcat(hT, ca.gradient(hT, dx), cTe, ca.vec(ca.jacobian(cTe, dx).T), ca.vec(HT))
+        outT = ca.substitute(outT, dx, ca.DM.zeros(ndx))
+        term = ca.Function(f"term_der_{tag}", [S["x"], S["pT"], S["lamT"]], [ca.densify(outT)])
+        return stage, term
+
     def one_stage(self, exact: bool) -> tuple[ca.Function, ca.Function]:
-        """The one-stage and terminal derivative functions, compiled when the OCP is
-        (only the variant, exact or Gauss–Newton, that is actually used)."""
+        """`symbolic`, compiled when the OCP is (only the variant that is actually used)."""
         if exact not in self._compiled:
-            fn, _ = self.stage[exact]
-            self._compiled[exact] = (_maybe_compiled(self.ocp, fn), _maybe_compiled(self.ocp, self.term[exact]))
+            stage, term = self.symbolic(exact)
+            self._compiled[exact] = (_maybe_compiled(self.ocp, stage), _maybe_compiled(self.ocp, term))
         return self._compiled[exact]
 
     def _functions(self, exact: bool):
@@ -275,17 +292,7 @@ class _BatchedDerivatives:
         return self._ready[exact]
 
     def __call__(self, xs, us, lams, lamT, exact_hessian) -> StageDerivatives:
-        nx, ndx, nu, nc, nT = self.dims
-        N = self.ocp.N
         stage, term = self._functions(bool(exact_hessian))
         xs, us = np.asarray(xs, float), np.asarray(us, float)
-        l, lx, lu, c, Cx, Cu, Cy, H = stage.call_all(xs[:-1], us, xs[1:], self.P, lams)
-        nz = 2 * ndx + nu
-        tb = term(xs[-1], self.pT, lamT).ravel()
-        tsizes = [1, ndx, nT, nT * ndx, ndx * ndx]
-        hT, hx, cT, CT, hxx = np.split(tb, np.cumsum(tsizes)[:-1])
-        return StageDerivatives(
-            costs=l[:, 0], c=c, terminal_cost=float(hT[0]), cT=cT.copy(), lx=lx, lu=lu,
-            Cx=Cx.reshape(N, nc, ndx), Cu=Cu.reshape(N, nc, nu), Cy=Cy.reshape(N, nc, ndx), H=H.reshape(N, nz, nz),
-            hx=hx.copy(), hxx=hxx.reshape(ndx, ndx).copy(), CT=CT.reshape(nT, ndx).copy(),
-        )
+        outs = stage.call_all(xs[:-1], us, xs[1:], self.P, lams)
+        return stage_derivatives(outs, term(xs[-1], self.pT, lamT), self.dims, self.ocp.N)

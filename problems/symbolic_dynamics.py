@@ -384,7 +384,6 @@ class SymbolicDynamics:
         self._parents = [int(j) for j in model.parents]
         self._idx_q = [int(j) for j in model.idx_qs]
         self._idx_v = [int(j) for j in model.idx_vs]
-        self._nv_j = [int(model.joints[i].nv) for i in range(self.njoints)]
         self._placements = [
             (_const(model.jointPlacements[i].rotation), _const(model.jointPlacements[i].translation))
             for i in range(self.njoints)

@@ -153,33 +153,20 @@ def performance_profile(inst: dict, labels: list[str]) -> dict:
 
 
 def _machine() -> str:
-    cpu = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     import os
 
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    from runners.records import _cpu_model
+
+    return f"{_cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def _versions() -> str:
-    from importlib.metadata import version
+    from runners.records import PACKAGES, _version
 
-    pk = ["pin", "crocoddyl", "mim-solvers", "casadi", "numpy", "numba"]
-    out = []
-    for p in pk:
-        try:
-            out.append(f"{p} {version(p)}")
-        except Exception:  # noqa: BLE001
-            out.append(f"{p} ?")
-    return ", ".join(out)
+    return ", ".join(f"{p} {_version(p) or '?'}" for p in (*PACKAGES, "numba"))
 
 
-def plots(scal: dict, prof: dict, inst: dict, labels: list[str], out_dir: Path) -> list[str]:
+def plots(scal: dict, prof: dict, labels: list[str], out_dir: Path) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -347,7 +334,6 @@ def main(argv: list[str] | None = None) -> int:
     if ref not in entries:
         raise SystemExit(f"bench.reference={ref!r} is not one of bench.entries: {labels}")
     rows = run_grid(cfg, entries, log)
-    inst = per_instance(rows)
     scal = scaling(cfg, entries, Ns, log)
     solo = []
     for s in cfg.get("solo", []):
@@ -370,7 +356,7 @@ def write_report(cfg: dict, rows: list[dict], scal: dict, solo: list[dict], elap
     labels, ref = list(cfg["entries"]), cfg["reference"]
     inst = per_instance(rows)
     prof = performance_profile(inst, labels)
-    files = plots(scal, prof, inst, labels, args.figures)
+    files = plots(scal, prof, labels, args.figures)
     fig_dir = args.figures.resolve()
     shown = fig_dir.relative_to(ROOT) if fig_dir.is_relative_to(ROOT) else fig_dir
     text = report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured, str(shown))

@@ -35,10 +35,9 @@ def config_hash(args: list[str]) -> str:
 
 def write(experiment: str, sweep_dir: Path, args: list[str], manifests: Path = MANIFESTS) -> Path:
     keys = sorted({json.loads(p.read_text())["key"] for p in Path(sweep_dir).glob("*/record.json")})
-    manifests.mkdir(parents=True, exist_ok=True)
     out = manifests / f"{experiment}.json"
-    out.write_text(json.dumps({"experiment": experiment, "code_version": records.code_version(),
-                               "config_hash": config_hash(args), "keys": keys}, indent=1))
+    records.write_json_atomic(out, {"experiment": experiment, "code_version": records.code_version(),
+                                    "config_hash": config_hash(args), "keys": keys})
     return out
 
 

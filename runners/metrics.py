@@ -26,11 +26,6 @@ import pinocchio as pin
 
 from problems.spec import transcribe
 
-#: scalar metric names `evaluate` returns (besides the ``constraint_errors`` dict)
-SCALAR_METRICS = ("success", "cost", "max_constraint_violation", "max_dynamics_defect",
-                  "initial_state_defect", "energy_residual", "final_joint_speed")
-
-
 def _absmax(a: np.ndarray) -> float:
     """``max |a|`` (0 for an empty array; NaN if any entry is NaN)."""
     a = np.asarray(a, float)

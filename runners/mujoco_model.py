@@ -239,7 +239,7 @@ def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground:
     g = model.gravity.linear
     z_ground = -foot_radius if contact_frames else 0.0
     plane_collides = 'conaffinity="1"' if contact_frames else 'conaffinity="0"'
-    world = [f'<light name="sun" pos="0 0 3" dir="0 0 -1" directional="true" diffuse="0.5 0.5 0.5"/>']
+    world = ['<light name="sun" pos="0 0 3" dir="0 0 -1" directional="true" diffuse="0.5 0.5 0.5"/>']
     if ground:
         world.append(f'<geom name="ground" type="plane" size="0 0 0.05" pos="0 0 {_r(z_ground)}" material="grid" '
                      f'contype="0" {plane_collides} condim="3" friction="{_r([friction, 0.005, 0.0001])}" '
@@ -249,7 +249,9 @@ def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground:
     xml = "\n".join([
         f'<mujoco model="{robot.name}">',
         '  <compiler angle="radian" inertiafromgeom="false" balanceinertia="false" boundmass="0" boundinertia="0"/>',
-        f'  <option timestep="{_r(timestep)}" gravity="{_r(g)}" integrator="{integrator}" cone="elliptic" impratio="10"/>',
+        f'  <option timestep="{_r(timestep)}" gravity="{_r(g)}" integrator="{integrator}" cone="elliptic" impratio="10">',
+        '    <flag energy="enable"/>',  # energies for the replay metrics, in the model, not patched on a shared one
+        '  </option>',
         '  <default><joint damping="0" armature="0" frictionloss="0" stiffness="0"/>'
         '<geom contype="0" conaffinity="0"/></default>',
         '  <visual><global offwidth="1280" offheight="960"/><quality shadowsize="2048"/>'

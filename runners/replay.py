@@ -108,7 +108,6 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
     elif abs(mj.model.opt.timestep - sim_dt) > 1e-15:
         raise ValueError(f"the MuJoCo model's timestep {mj.model.opt.timestep} differs from sim_dt={sim_dt}")
     m = mj.model
-    m.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_ENERGY)
     d = mujoco.MjData(m)
     mj.set_state(d, spec.q0, spec.v0)
     mujoco.mj_forward(m, d)

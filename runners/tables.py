@@ -394,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     tables = write_tables(df, args.out, any_options=args.any_options)
     for t in tables.values():
         print(to_markdown(t))
-    print(f"-> {args.out}/table{{1,2,3}}.{{md,tex,csv}} ({len(df)} runs collected)")
+    print(f"-> {args.out}/{{{','.join(tables)}}}.{{md,tex,csv}} ({len(df)} runs collected)")
     return 0
 
 

@@ -66,9 +66,11 @@ from typing import Callable
 
 import casadi as ca
 import numpy as np
+from numba import njit
 
-from problems.ocp import OCP, BufferedFunction
+from problems.ocp import OCP, BufferedFunction, _maybe_compiled
 from solvers.base import Solver, options_from_dict
+from solvers.iddp import _cho_solve
 from solvers.iddp_kernels import _cho_solve_inplace, _cholesky_inplace
 from solvers.result import Result
 
@@ -213,15 +215,6 @@ class ResidualGaussNewton:
                                f"(error {err:.3e}): did problems/spec.py:transcribe change its weighting?")
 
 
-def _maybe_compiled(ocp: OCP, fn: ca.Function) -> ca.Function:
-    """C code generation (cached on disk) when the OCP is compiled, as the OCP's own functions."""
-    if not ocp.compile:
-        return fn
-    from problems.codegen import compiled
-
-    return compiled(fn, ocp.cache_dir)
-
-
 def _guess(spec, ocp):
     from problems.spec import initial_guess
 
@@ -298,16 +291,42 @@ def backward_pass(lin: Linearization, reg: float, use_gaps: bool, reg_vxx: bool 
     return bp
 
 
-def _cho_solve(L, b):
-    from scipy.linalg import solve_triangular
+@njit(cache=True, fastmath=False, inline="always")
+def _mat_mul(X, Y, out):
+    """out = X Y."""
+    for i in range(X.shape[0]):
+        for j in range(Y.shape[1]):
+            s = 0.0
+            for p in range(X.shape[1]):
+                s += X[i, p] * Y[p, j]
+            out[i, j] = s
 
-    y = solve_triangular(L, b, lower=True, check_finite=False)
-    return solve_triangular(L.T, y, lower=False, check_finite=False)
+
+@njit(cache=True, fastmath=False, inline="always")
+def _add_at_b(C, X, Y, out):
+    """out = C + Xᵀ Y."""
+    for i in range(X.shape[1]):
+        for j in range(Y.shape[1]):
+            s = C[i, j]
+            for p in range(X.shape[0]):
+                s += X[p, i] * Y[p, j]
+            out[i, j] = s
 
 
-def _backward_kernel_py(lx, lu, Lxx, Lxu, Luu, hx, hxx, fx, fu, fs, reg, rx, use_gaps, k, K, Qu_out, Quuk, Vx_out,
-                        Vxx_out):
-    """`backward_pass` as plain loops (compiled by numba on first use)."""
+@njit(cache=True, fastmath=False, inline="always")
+def _add_at_vec(c, X, y, out):
+    """out = c + Xᵀ y."""
+    for i in range(X.shape[1]):
+        s = c[i]
+        for p in range(X.shape[0]):
+            s += X[p, i] * y[p]
+        out[i] = s
+
+
+@njit(cache=True, fastmath=False)
+def _backward_kernel(lx, lu, Lxx, Lxu, Luu, hx, hxx, fx, fu, fs, reg, rx, use_gaps, k, K, Qu_out, Quuk, Vx_out,
+                     Vxx_out):
+    """`backward_pass` as compiled loops (numba), into preallocated buffers."""
     N, ndx, nu = fu.shape
     Vxx = Vxx_out[N]
     Vx = Vx_out[N]
@@ -328,53 +347,26 @@ def _backward_kernel_py(lx, lu, Lxx, Lxu, Luu, hx, hxx, fx, fu, fs, reg, rx, use
     Qxx = np.empty((ndx, ndx))
     Qxu = np.empty((ndx, nu))
     M = np.empty((nu, nu))
+    Mc = np.empty((nu, nu))
     R = np.empty((nu, 1 + ndx))
     for t in range(N - 1, -1, -1):
         A, B = fx[t], fu[t]
         Vxx1, Vx1 = Vxx_out[t + 1], Vx_out[t + 1]
-        for i in range(ndx):
-            for j in range(ndx):
-                s = 0.0
-                for p in range(ndx):
-                    s += Vxx1[i, p] * A[p, j]
-                VA[i, j] = s
-            for j in range(nu):
-                s = 0.0
-                for p in range(ndx):
-                    s += Vxx1[i, p] * B[p, j]
-                VB[i, j] = s
-        for i in range(ndx):
-            s = lx[t, i]
-            for p in range(ndx):
-                s += A[p, i] * Vx1[p]
-            Qx[i] = s
-            for j in range(ndx):
-                s = Lxx[t, i, j]
-                for p in range(ndx):
-                    s += A[p, i] * VA[p, j]
-                Qxx[i, j] = s
-            for j in range(nu):
-                s = Lxu[t, i, j]
-                for p in range(ndx):
-                    s += A[p, i] * VB[p, j]
-                Qxu[i, j] = s
+        _mat_mul(Vxx1, A, VA)
+        _mat_mul(Vxx1, B, VB)
+        _add_at_vec(lx[t], A, Vx1, Qx)  # Q_x = ℓ_x + Aᵀ V_x'
+        _add_at_b(Lxx[t], A, VA, Qxx)  # Q_xx = ℓ_xx + Aᵀ V_xx' A
+        _add_at_b(Lxu[t], A, VB, Qxu)
+        _add_at_vec(lu[t], B, Vx1, Qu)
+        _add_at_b(Luu[t], B, VB, M)
         for i in range(nu):
-            s = lu[t, i]
-            for p in range(ndx):
-                s += B[p, i] * Vx1[p]
-            Qu[i] = s
-            for j in range(nu):
-                s = Luu[t, i, j]
-                for p in range(ndx):
-                    s += B[p, i] * VB[p, j]
-                M[i, j] = s
             M[i, i] += reg
         for i in range(nu):  # right-hand sides [Qu | Qux]
             R[i, 0] = Qu[i]
             for j in range(ndx):
                 R[i, 1 + j] = Qxu[j, i]
         # (Q_uu + ρI) k: keep the unfactorized matrix for Quuk
-        Mc = M.copy()
+        Mc[:, :] = M
         if not _cholesky_inplace(M, nu):  # shared with IDDP's kernel
             return False
         _cho_solve_inplace(M, R, nu, 1 + ndx)
@@ -421,54 +413,32 @@ def _backward_kernel_py(lx, lu, Lxx, Lxu, Luu, hx, hxx, fx, fu, fs, reg, rx, use
     return True
 
 
-_KERNEL = None
-
-
 def backward_pass_compiled(lin: Linearization, reg: float, use_gaps: bool, reg_vxx: bool = True) -> BackwardPass | None:
-    """`backward_pass` through the numba kernel (compiled and cached on disk on first use)."""
-    global _KERNEL
-    if _KERNEL is None:
-        from numba import njit
-
-        _KERNEL = njit(cache=True, fastmath=False)(_backward_kernel_py)
+    """`backward_pass` through the numba kernel."""
     N, ndx, nu = lin.fu.shape
     bp = _empty_backward(N, ndx, nu)
-    ok = _KERNEL(lin.lx, lin.lu, lin.Lxx, lin.Lxu, lin.Luu, lin.hx, lin.hxx, lin.fx, lin.fu, lin.fs, float(reg),
-                 float(reg if reg_vxx else 0.0), bool(use_gaps), bp.k, bp.K, bp.Qu, bp.Quuk, bp.Vx, bp.Vxx)
+    ok = _backward_kernel(lin.lx, lin.lu, lin.Lxx, lin.Lxu, lin.Luu, lin.hx, lin.hxx, lin.fx, lin.fu, lin.fs, float(reg),
+                           float(reg if reg_vxx else 0.0), bool(use_gaps), bp.k, bp.K, bp.Qu, bp.Quuk, bp.Vx,
+                           bp.Vxx)
     return bp if ok else None
 
 
-def _reduced_gradient_py(lx, lu, hx, fx, fu, g):
+@njit(cache=True, fastmath=False)
+def _reduced_gradient_kernel(lx, lu, hx, fx, fu, g):
     N, ndx, nu = fu.shape
     p = hx.copy()
     pn = np.empty(ndx)
     for t in range(N - 1, -1, -1):
-        for i in range(nu):
-            s = lu[t, i]
-            for j in range(ndx):
-                s += fu[t, j, i] * p[j]
-            g[t, i] = s
-        for i in range(ndx):
-            s = lx[t, i]
-            for j in range(ndx):
-                s += fx[t, j, i] * p[j]
-            pn[i] = s
+        _add_at_vec(lu[t], fu[t], p, g[t])
+        _add_at_vec(lx[t], fx[t], p, pn)
         p[:] = pn
-
-
-_GRAD_KERNEL = None
 
 
 def reduced_gradient(lin: Linearization) -> np.ndarray:
     """``∇_u`` of the Lagrangian with the adjoint ``p_N = h_x``, ``p_t = ℓ_x + f_xᵀ p_{t+1}``
     (the gradient of the total cost through the dynamics on a feasible trajectory)."""
-    global _GRAD_KERNEL
-    if _GRAD_KERNEL is None:
-        from numba import njit
-
-        _GRAD_KERNEL = njit(cache=True, fastmath=False)(_reduced_gradient_py)
     g = np.empty_like(lin.lu)
-    _GRAD_KERNEL(lin.lx, lin.lu, lin.hx, lin.fx, lin.fu, g)
+    _reduced_gradient_kernel(lin.lx, lin.lu, lin.hx, lin.fx, lin.fu, g)
     return g
 
 
@@ -495,10 +465,9 @@ class ExplicitRollout:
                ca.MX.sym("AK", nu, N), ca.MX.sym("KV", nu * ndx, N)]
         XN, XT, UT = roll(*ins)
         self.fn = BufferedFunction(ca.Function("ddp_rollout_flat", ins, [ca.vertcat(XN, XT, UT)]), N)
-        self.newton_failures = 0
 
     def __call__(self, x0, xs, us, gaps, ak, K, lin=None):
-        nx, ndx, nu = self.dims
+        nx = self.dims[0]
         out = self.fn(x0, xs[:-1], us, gaps[:-1], ak, np.transpose(K, (0, 2, 1)))
         xs_try = np.empty_like(xs)
         xs_try[:-1] = out[:, nx:2 * nx]
@@ -605,14 +574,14 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, dynamics, options: DDPOpti
         if status == "diverged":
             break
         # expected improvement, model part (Crocoddyl's updateExpectedImprovement)
-        dg = float(np.sum(bp.Qu * bp.k))
-        dq = -float(np.sum(bp.k * bp.Quuk))
+        m0, m1 = float(np.sum(bp.Qu * bp.k)), -float(np.sum(bp.k * bp.Quuk))
+        dg, dq = m0, m1
         if not is_feasible:
             fs = lin.fs
             dg -= float(np.sum(bp.Vx * fs))
             dq += float(np.einsum("ti,tij,tj->", fs, bp.Vxx, fs))
         if not fddp:
-            d0, d1 = float(np.sum(bp.Qu * bp.k)), -float(np.sum(bp.k * bp.Quuk))
+            d0, d1 = m0, m1
         recalc = False
         failures = 0
         accepted = False

@@ -24,7 +24,6 @@ from problems.ocp import OCP, StageDerivatives
 from solvers.base import Solver, options_from_dict
 from solvers.bcl import bcl_initial, bcl_update
 from solvers import iddp_kernels as kernels
-from solvers.iddp_kernels import constraint_directional, lagrangian_gradient_inf
 from solvers.result import Result
 
 
@@ -59,7 +58,19 @@ class IDDPOptions:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "IDDPOptions":
-        return options_from_dict(cls, d, "IDDP")
+        opt = options_from_dict(cls, d, "IDDP")
+        opt.validate()
+        return opt
+
+    def validate(self) -> None:
+        """Option values (names are checked by `options_from_dict`): errors name the config key."""
+        if self.merit not in ("al", "pdal"):
+            raise ValueError(f"solver.merit must be 'al' or 'pdal', got {self.merit!r}")
+        if self.backend not in _BACKENDS:
+            raise ValueError(f"solver.backend must be one of {sorted(_BACKENDS)}, got {self.backend!r}")
+        if self.hessian_multipliers not in ("current", "estimate"):
+            raise ValueError(f"solver.hessian_multipliers must be 'current' or 'estimate', "
+                             f"got {self.hessian_multipliers!r}")
 
 
 @dataclass
@@ -133,24 +144,20 @@ def backward_pass(d: StageDerivatives, lams: np.ndarray, lam_k: np.ndarray, lamT
 
 def backward_pass_compiled(d: StageDerivatives, lams, lam_k, lamT, lamT_k, mu, rho) -> BackwardPassResult | None:
     """`backward_pass` through the numba kernel (solvers/iddp_kernels.py)."""
-    from solvers.iddp_kernels import backward_pass_kernel
-
     N, nc, ndx = d.Cx.shape
     nu, nT = d.Cu.shape[2], d.CT.shape[0]
     bp = BackwardPassResult(np.empty((N, nu)), np.empty((N, nu, ndx)), np.empty((N, ndx)), np.empty((N, ndx, ndx)),
                             np.empty((N, nc)), np.empty((N, nc, ndx)), np.empty(nT), np.empty((nT, ndx)))
-    ok = backward_pass_kernel(d.H, d.lx, d.lu, d.c, d.Cx, d.Cu, d.Cy, d.hx, d.hxx, d.cT, d.CT, lams, lam_k, lamT,
-                              lamT_k, float(mu), float(rho), bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT)
+    ok = kernels.backward_pass_kernel(d.H, d.lx, d.lu, d.c, d.Cx, d.Cu, d.Cy, d.hx, d.hxx, d.cT, d.CT, lams, lam_k,
+                                      lamT, lamT_k, float(mu), float(rho), bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT)
     return bp if ok else None
 
 
 def linear_rollout_compiled(bp: BackwardPassResult, dx0: np.ndarray):
     """`linear_rollout` through the numba kernel."""
-    from solvers.iddp_kernels import linear_rollout_kernel
-
     N, nu = bp.k.shape
     out = (np.empty((N + 1, bp.a.shape[1])), np.empty((N, nu)), np.empty(bp.xi.shape), np.empty(bp.xiT.shape))
-    linear_rollout_kernel(bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT, np.asarray(dx0, float), *out)
+    kernels.linear_rollout_kernel(bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT, np.asarray(dx0, float), *out)
     return out
 
 
@@ -218,7 +225,7 @@ def merit_slope(d: StageDerivatives, dxs, dus, lam_k, lamT_k, mu, lams=None, lam
         pi, piT = pi + r, piT + rT
         dual_term = -(float(np.sum(r * dlams)) + float(rT @ dlamT)) / mu
     s = float(np.vdot(d.lx, dxs[:-1]) + np.vdot(d.lu, dus))
-    s += constraint_directional(d.Cx, d.Cu, d.Cy, np.ascontiguousarray(pi), dxs, dus)
+    s += kernels.constraint_directional(d.Cx, d.Cu, d.Cy, np.ascontiguousarray(pi), dxs, dus)
     s += float((d.hx + d.CT.T @ piT) @ dxs[-1])
     return s + dual_term
 
@@ -318,16 +325,31 @@ class CompiledBackend(ReferenceBackend):
 _BACKENDS = {"numpy": ReferenceBackend, "numba": CompiledBackend}
 
 
+def warm_up(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions) -> None:
+    """Build (or load the compiled) evaluation functions and load the numba kernels from their
+    disk cache, once, before a solve is timed: one pass of every call an iteration makes."""
+    be = _BACKENDS[opt.backend](ocp, opt)
+    lams, lamT = np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT)
+    d = be.derivatives(xs, us, lams, lamT)
+    be.kkt_residuals(d, np.zeros(ocp.space.ndx), lams, lamT)
+    be.prox_residual(d, lams, lams, lamT, lamT, opt.mu_init)
+    duals = (lams, lamT, lams, lamT) if opt.merit == "pdal" else None
+    be.merit(d, lams, lamT, opt.mu_init, duals)
+    bp = be.backward(d, lams, lams, lamT, lamT, opt.mu_init, opt.rho_max)  # a large ρ: the inertia test passes
+    if bp is not None:
+        dxs, dus, dlams, dlamT = be.rollout(bp, np.zeros(ocp.space.ndx))
+        be.slope(d, dxs, dus, lams, lamT, opt.mu_init, duals and (lams, lamT, dlams, dlamT))
+    be.set_direction(xs, np.zeros((ocp.N + 1, ocp.space.ndx)), us, np.zeros_like(us))
+    be.trial(1.0)
+    if opt.hessian_multipliers == "estimate":
+        ocp.values(xs, us)
+
+
 def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dict | None = None,
           callback: Callable[[dict], None] | None = None) -> Result:
     """Solve ``ocp`` from the guess ``(xs0, us0)`` (multipliers start at zero)."""
     opt = options if isinstance(options, IDDPOptions) else IDDPOptions.from_dict(options)
-    if opt.merit not in ("al", "pdal"):
-        raise ValueError(f"solver.merit must be 'al' or 'pdal', got {opt.merit!r}")
-    if opt.backend not in _BACKENDS:
-        raise ValueError(f"solver.backend must be one of {sorted(_BACKENDS)}, got {opt.backend!r}")
-    if opt.hessian_multipliers not in ("current", "estimate"):
-        raise ValueError(f"solver.hessian_multipliers must be 'current' or 'estimate', got {opt.hessian_multipliers!r}")
+    opt.validate()
     xs, us = np.array(xs0, float), np.array(us0, float)
     N, nc, nT = ocp.N, ocp.nc, ocp.nT
     if xs.shape != (N + 1, ocp.space.nx) or us.shape != (N, ocp.nu):
@@ -449,7 +471,7 @@ class IDDP(Solver):
 
     def __init__(self, compile: bool = False, cache_dir: str | None = None, **options):
         super().__init__(**options)
-        IDDPOptions.from_dict(self.options)  # fail early on a bad option name
+        self.iddp_options = IDDPOptions.from_dict(self.options)  # fails early on a bad option
         self.compile, self.cache_dir = compile, cache_dir
 
     def solve_problem(self, spec, integrator, dt, callback=None) -> Result:
@@ -457,11 +479,8 @@ class IDDP(Solver):
 
         ocp = transcribe(spec, integrator, dt, compile=self.compile, cache_dir=self.cache_dir)
         xs, us = initial_guess(spec, ocp)
-        opt = IDDPOptions.from_dict(self.options)
-        # build (or load the compiled) evaluation functions before the clock starts
-        ocp.values(xs, us)
-        ocp.derivatives(xs, us, np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT), opt.exact_hessian)
-        _BACKENDS[opt.backend](ocp, opt)  # and the fused evaluators of the compiled path
+        opt = self.iddp_options
+        warm_up(ocp, xs, us, opt)
         t0 = time.perf_counter()
         result = solve(ocp, xs, us, opt, callback=callback)
         result.timings["solve"] = time.perf_counter() - t0

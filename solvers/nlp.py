@@ -253,8 +253,6 @@ class _NLPSolver(Solver):
         try:
             return solve_nlp(ocp, xs0, us0, self.plugin, lift=lift, graph=self.graph, max_iter=self.max_iter,
                              tol=self.tol, solver_options=self.solver_options, callback=callback, name=self.name)
-        except UnsupportedProblem:
-            raise
         except RuntimeError as exc:
             return Result(status="error", xs=xs0, us=us0, iterations=0, message=f"{type(exc).__name__}: {exc}",
                           solver=self.name)

@@ -7,6 +7,7 @@ from problems import acrobot, ur5_waypoints
 from problems.lq import lq_ocp, random_lq
 from problems.spec import initial_guess, transcribe
 from solvers import iddp
+from solvers import iddp_kernels as kernels
 
 
 def test_kernel_matches_reference_on_one_backward_pass():
@@ -34,12 +35,12 @@ def test_residual_kernels_match_numpy():
     lams, lamT = rng.standard_normal((ocp.N, ocp.nc)), rng.standard_normal(ocp.nT)
     d = ocp.derivatives(xs, us, lams, lamT)
     gx, gu = iddp.lagrangian_gradient(d, lams, lamT)
-    assert iddp.lagrangian_gradient_inf(d.lx, d.lu, d.Cx, d.Cu, d.Cy, d.hx, d.CT, lams, lamT) == pytest.approx(
+    assert kernels.lagrangian_gradient_inf(d.lx, d.lu, d.Cx, d.Cu, d.Cy, d.hx, d.CT, lams, lamT) == pytest.approx(
         max(np.abs(gx).max(), np.abs(gu).max()), rel=1e-14)
     dxs, dus = rng.standard_normal(xs.shape), rng.standard_normal(us.shape)
     ref = np.sum(lams * (np.einsum("tcx,tx->tc", d.Cx, dxs[:-1]) + np.einsum("tcu,tu->tc", d.Cu, dus)
                          + np.einsum("tcx,tx->tc", d.Cy, dxs[1:])))
-    assert iddp.constraint_directional(d.Cx, d.Cu, d.Cy, lams, dxs, dus) == pytest.approx(ref, rel=1e-13)
+    assert kernels.constraint_directional(d.Cx, d.Cu, d.Cy, lams, dxs, dus) == pytest.approx(ref, rel=1e-13)
 
 
 def test_inertia_failure_is_reported_by_both():

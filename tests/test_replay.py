@@ -65,7 +65,7 @@ def test_free_flyer_velocity_convention(robots, twins):
 def test_energy_matches_pinocchio(robots, twins):
     robot, mj = robots("ur5"), twins("ur5")
     m, d = mj.model, mujoco.MjData(mj.model)
-    m.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_ENERGY)
+    assert m.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_ENERGY)  # set by the generated XML
     x = random_state(robot, np.random.default_rng(0))
     mj.set_state(d, x[:6], x[6:])
     mujoco.mj_forward(m, d)
