@@ -61,11 +61,11 @@ def del_residual(robot, dt: float, q_prev, q, q_next) -> ca.SX:
     """``D₂L_d(q_prev, q) + D₁L_d(q, q_next)``: one right perturbation ``q ⊕ ε`` of the
     shared middle configuration in the two-term action sum, differentiated at ε = 0."""
     sym = robot.sym
-    nv = robot.nv
-    eps = ca.SX.sym("eps", nv)
-    qe = sym.integrate(q, eps)
-    action = discrete_lagrangian(sym, dt, q_prev, qe) + discrete_lagrangian(sym, dt, qe, q_next)
-    return ca.substitute(ca.gradient(action, eps), eps, ca.DM.zeros(nv))
+
+    def action(qe):
+        return discrete_lagrangian(sym, dt, q_prev, qe) + discrete_lagrangian(sym, dt, qe, q_next)
+
+    return _tangent_gradient(action, q, robot.nv, sym.integrate)
 
 
 class VariationalIntegrator(Integrator):
@@ -131,9 +131,7 @@ class ConstrainedVariationalIntegrator(VariationalIntegrator):
         q, q1, kin, dyn = self._residual_rows(robot, x, u, y, dt)
         lam1 = self._split(robot, y)[2]
         # Dφ(q_k)ᵀ λ = ∂/∂ε ⟨λ, φ(q_k ⊕ ε)⟩ at ε = 0: a gradient, cheaper than the Jacobian.
-        nv = robot.nv
-        eps = ca.SX.sym("eps", nv)
-        jt_lam = ca.substitute(ca.gradient(ca.dot(lam1, phi(robot.sym.integrate(q, eps))), eps), eps, ca.DM.zeros(nv))
+        jt_lam = _tangent_gradient(lambda qe: ca.dot(lam1, phi(qe)), q, robot.nv, robot.sym.integrate)
         return ca.vertcat(kin, dyn + dt * jt_lam, phi(q1))
 
     def static_force(self, robot, spec, u: np.ndarray | None = None) -> np.ndarray:

@@ -55,6 +55,12 @@ def horizon_steps(T: float, dt: float) -> int:
     return N
 
 
+def penalty_coefficient(term, hard_as_penalty: bool, penalty_weight: float) -> float:
+    """``c`` in a term's cost ``c‖r‖²``: a soft term costs ``w/2‖r‖²``; a hard term turned into a
+    penalty costs ``w_g‖r‖²`` (paper eq. 32, no ½). Running terms are then scaled by Δt."""
+    return penalty_weight if (term.hard and hard_as_penalty) else 0.5 * term.weight
+
+
 def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: bool = False,
                penalty_weight: float = 600.0, compile: bool = False, cache_dir: str | None = None) -> OCP:
     """Build the implicit OCP: dynamics ``F`` from ``integrator``, terms as costs / constraints.
@@ -79,8 +85,7 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
     for term in spec.terms:
         stages = spec.stages_of(term, dt)
         hard = term.hard and not hard_as_penalty
-        # a soft term costs w/2‖r‖²; a hard term as a penalty costs w_g‖r‖² (eq. 32, no ½)
-        coef = penalty_weight if (term.hard and hard_as_penalty) else 0.5 * term.weight
+        coef = penalty_coefficient(term, hard_as_penalty, penalty_weight)
         running = [k for k in stages if k < N]
         terminal = N in stages
         target = np.asarray(term.target, float).ravel()

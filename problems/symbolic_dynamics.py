@@ -540,13 +540,12 @@ class SymbolicDynamics:
         v, a = _as_sx(v, self.nv, "v"), _as_sx(a, self.nv, "a")
         loc = self._local_placements(q)
         a_base = _const(-self._gravity)  # gravity as a fictitious base acceleration
-        vel: list = [ca.SX.zeros(6, 1)] * self.njoints
+        vel = self._velocities(loc, v)
         acc: list = [a_base] * self.njoints
         forces: list = [None] * self.njoints
         for i in range(1, self.njoints):
             lam = self._parents[i]
             vj = self._joint_motion(i, v)
-            vel[i] = vj if lam == 0 else _act_inv_motion(*loc[i], vel[lam]) + vj
             acc[i] = (_act_inv_motion(*loc[i], acc[lam]) + self._joint_motion(i, a)
                       + _motion_cross(vel[i], vj))
             I = self._inertias[i]
@@ -601,15 +600,13 @@ class SymbolicDynamics:
         v, tau = _as_sx(v, self.nv, "v"), _as_sx(tau, self.nv, "tau")
         n = self.njoints
         loc = self._local_placements(q)
-        vel: list = [ca.SX.zeros(6, 1)] * n
+        vel = self._velocities(loc, v)
         bias_acc: list = [None] * n  # c_i = v_i x v_J
         Ia: list = [None] * n
         pA: list = [None] * n
-        # Pass 1: velocities, bias accelerations and forces.
+        # Pass 1: bias accelerations and forces.
         for i in range(1, n):
-            lam = self._parents[i]
             vj = self._joint_motion(i, v)
-            vel[i] = vj if lam == 0 else _act_inv_motion(*loc[i], vel[lam]) + vj
             bias_acc[i] = _motion_cross(vel[i], vj)
             I = self._inertias[i]
             Ia[i] = I.matrix6()

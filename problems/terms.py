@@ -38,12 +38,13 @@ class Term(ABC):
         return self.times == RUNNING
 
     @abstractmethod
-    def dim(self, robot) -> int:
-        """Number of residual rows."""
-
-    @abstractmethod
     def residual(self, robot, q, v, u, target):
         """Symbolic residual (CasADi SX)."""
+
+
+def _minus(r, target):
+    """``r − target``; an empty target means zero."""
+    return r - target if target.numel() else r
 
 
 @dataclass
@@ -52,11 +53,8 @@ class ControlEffort(Term):
 
     uses_control = True
 
-    def dim(self, robot):
-        return robot.nu
-
     def residual(self, robot, q, v, u, target):
-        return u - target if target.numel() else u
+        return _minus(u, target)
 
 
 @dataclass
@@ -65,9 +63,6 @@ class GravityCompensatedEffort(Term):
     for fully actuated robots (``B = I``)."""
 
     uses_control = True
-
-    def dim(self, robot):
-        return robot.nu
 
     def residual(self, robot, q, v, u, target):
         if robot.nu != robot.nv:
@@ -79,11 +74,8 @@ class GravityCompensatedEffort(Term):
 class JointVelocity(Term):
     """r = v − v̄ (zero by default: the robot at rest)."""
 
-    def dim(self, robot):
-        return robot.nv
-
     def residual(self, robot, q, v, u, target):
-        return v - target if target.numel() else v
+        return _minus(v, target)
 
 
 @dataclass
@@ -91,9 +83,6 @@ class ConfigurationTarget(Term):
     """r = q ⊖ q̄ on the configuration manifold (``selection`` keeps some tangent rows)."""
 
     selection: list[int] | None = None
-
-    def dim(self, robot):
-        return robot.nv if self.selection is None else len(self.selection)
 
     def residual(self, robot, q, v, u, target):
         r = robot.sym.difference(target, q)
@@ -105,9 +94,6 @@ class FramePosition(Term):
     """r = p_frame(q) − p̄ (world frame), e.g. an end-effector waypoint."""
 
     frame: str = ""
-
-    def dim(self, robot):
-        return 3
 
     def residual(self, robot, q, v, u, target):
         _, p = robot.sym.frame_placement(q, robot.frame_id(self.frame))
@@ -121,9 +107,6 @@ class FrameVelocity(Term):
 
     frame: str = ""
     linear_only: bool = False
-
-    def dim(self, robot):
-        return 3 if self.linear_only else 6
 
     def residual(self, robot, q, v, u, target):
         w = robot.sym.frame_velocity(q, v, robot.frame_id(self.frame))
@@ -144,11 +127,8 @@ class SelectedJointVelocity(Term):
 
     selection: list[int] = field(default_factory=list)
 
-    def dim(self, robot):
-        return len(self.selection)
-
     def residual(self, robot, q, v, u, target):
         if not self.selection:
             raise ValueError(f"term {self.name!r}: selection must list at least one velocity index")
         r = v[self.selection]
-        return r - target if target.numel() else r
+        return _minus(r, target)

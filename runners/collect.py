@@ -24,18 +24,14 @@ import pandas as pd
 from runners import records
 
 CONFIG_COLUMNS = ("problem", "integrator", "solver", "dt", "seed", "N")
-METRIC_COLUMNS = ("status", "success", "solver_converged", "iterations", "cost", "max_constraint_violation",
-                  "max_dynamics_defect", "initial_state_defect", "energy_residual", "final_joint_speed",
-                  "wall_time_s", "solve_time_s", "time_per_iter_s")
+METRIC_COLUMNS = ("status", "success", "solver_converged", "iterations", *records.NUMERIC_METRICS)
 PROVENANCE_COLUMNS = ("date", "git_sha", "code_version", "hostname", "cpu")
 COLUMNS = ("key", "config_key", "run_name", *CONFIG_COLUMNS, *METRIC_COLUMNS, "n_trace", "message",
            *PROVENANCE_COLUMNS)
 _DTYPES = {
     "dt": "float64", "seed": "int64", "N": "Int64", "iterations": "int64", "n_trace": "int64",
     "success": "bool", "solver_converged": "bool",
-    **{c: "float64" for c in ("cost", "max_constraint_violation", "max_dynamics_defect", "initial_state_defect",
-                              "energy_residual", "final_joint_speed", "wall_time_s", "solve_time_s",
-                              "time_per_iter_s")},
+    **{c: "float64" for c in records.NUMERIC_METRICS},
 }
 DEFAULT_RECORDS = records.ROOT / "results" / "records"
 DEFAULT_OUT = records.ROOT / "results" / "runs.parquet"
@@ -44,6 +40,12 @@ DEFAULT_OUT = records.ROOT / "results" / "runs.parquet"
 def config_key(config: dict) -> str:
     """Hash of the resolved config alone (same run, any code version)."""
     return hashlib.sha256(records.canonical_json(config).encode()).hexdigest()
+
+
+def default_options(df: pd.DataFrame) -> pd.Series:
+    """Rows run with the configs' options only: a run name carries ``[k=v,…]`` for any other
+    override (`records.run_name`), and the tables and figures use only the former by default."""
+    return ~df["run_name"].str.contains("[", regex=False)
 
 
 def record_row(rec: dict) -> dict:

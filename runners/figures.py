@@ -59,7 +59,7 @@ def select_run(df: pd.DataFrame, fig: TraceFigure, any_options: bool = False) ->
     sel = df[(df["problem"] == fig.problem) & (df["solver"] == fig.solver) & (df["integrator"] == fig.integrator)
              & (df["dt"].round(9) == round(fig.dt, 9)) & (df["seed"] == fig.seed)]
     if not any_options:
-        sel = sel[~sel["run_name"].str.contains("[", regex=False)]
+        sel = sel[collect.default_options(sel)]
     if sel.empty:
         return None
     return sel.sort_values(["date", "key"], na_position="first").iloc[-1]

@@ -301,19 +301,18 @@ PAPER_RUNS = (("ur5_waypoints", "iddp", "variational", 0.05, 0), ("solo8_bowing"
 def paper_figures(records_dir: Path) -> int:
     """Figures 3–5 from the newest converged cached record of each of `PAPER_RUNS`."""
     from runners.collect import load_records
+    from runners.figures import TraceFigure, select_run
 
     df = load_records(records_dir)
+    converged = df[df["status"] == "converged"] if len(df) else df
     missing = 0
     for problem, solver, integrator, dt, seed in PAPER_RUNS:
-        sel = df[(df.problem == problem) & (df.solver == solver) & (df.integrator == integrator)
-                 & ((df.dt - dt).abs() < 1e-9) & (df.seed == seed) & (df.status == "converged")
-                 & ~df.run_name.str.contains(r"\[", regex=True)] if len(df) else df
-        if not len(sel):
+        row = select_run(converged, TraceFigure(FIGURES[problem], "", problem, solver, integrator, dt, seed))
+        if row is None:
             print(f"[motion figures] no converged record of {problem}/{solver}/{integrator} dt={dt} seed={seed}: "
                   f"{FIGURES[problem]} not regenerated", file=sys.stderr)
             missing += 1
             continue
-        row = sel.sort_values("date").iloc[-1]
         spec, xs, _, run_dt, record = load_run(Path(records_dir) / f"{row['key']}.json")
         used = filmstrip(spec, xs, run_dt, default_output(problem), title=f"{record['run_name']} ({record['status']})")
         print(f"[motion figures] {FIGURES[problem]}: {record['run_name']} ({used})")

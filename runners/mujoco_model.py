@@ -116,13 +116,7 @@ class MjRobot:
     mj_v: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     contact_frames: list[str] = field(default_factory=list)
     foot_geoms: list[int] = field(default_factory=list)  # MuJoCo geom ids, as contact_frames
-    ground_geom: int | None = None
     foot_radius: float = 0.0
-
-    def data(self):
-        import mujoco
-
-        return mujoco.MjData(self.model)
 
     # -- conversions ----------------------------------------------------------------------
     def base_rotation(self, q: np.ndarray) -> np.ndarray:
@@ -151,10 +145,6 @@ class MjRobot:
 
     def qvel(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self.velocity_map(q) @ np.asarray(v, float)
-
-    def generalized_force(self, q: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """``τ_mj = S τ_pin`` (a Pinocchio generalized force in MuJoCo's dof coordinates)."""
-        return self.velocity_map(q) @ np.asarray(tau, float)
 
     def set_state(self, data, q: np.ndarray, v: np.ndarray | None = None) -> None:
         data.qpos[:] = self.qpos(q)
@@ -186,14 +176,14 @@ class MjRobot:
         return S @ M @ S.T, S @ (nle - M @ corr)
 
 
-def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground: bool | None = None,
+def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground: bool = True,
                 timestep: float = 0.001, integrator: str = "RK4", friction: float = 2.0,
                 solref: tuple[float, float] = (0.004, 1.0), meshes: bool = True) -> MjRobot:
     """Generate and compile the MJCF twin of ``robot`` (a `problems.robot.Robot`).
 
     ``contact_frames``: frames that get a foot sphere of ``foot_radius`` colliding with a ground
-    plane at ``z = −foot_radius`` (``ground`` defaults to "when there are contact frames";
-    without feet a ground plane is drawn for rendering only, at z = 0, and collides with nothing).
+    plane at ``z = −foot_radius``; without feet the ground plane (``ground``) is drawn for
+    rendering only, at z = 0, and collides with nothing.
     """
     import mujoco
 
@@ -201,8 +191,6 @@ def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground:
     free_flyer = model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer"
     if free_flyer and not model.jointPlacements[1].isIdentity():
         raise ValueError(f"{robot.name}: the free-flyer's joint placement must be the identity")
-    if ground is None:
-        ground = True
     contact_frames = list(contact_frames)
     children: dict[int, list[int]] = {i: [] for i in range(model.njoints)}
     for i in range(1, model.njoints):
@@ -281,8 +269,6 @@ def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground:
         jid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_JOINT, model.names[1])
         assert mj.jnt_qposadr[jid] == 0 and mj.jnt_dofadr[jid] == 0, "the free joint must come first"
     out.foot_geoms = [mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_GEOM, f"foot_{f}") for f in contact_frames]
-    gid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_GEOM, "ground")
-    out.ground_geom = gid if gid >= 0 else None
     return out
 
 

@@ -61,6 +61,8 @@ REQUIRED: dict[str, tuple[type, ...]] = {
     "message": (str,),
     "provenance": (dict,),
 }
+#: the numeric metrics of a record (null allowed); ``solve_time_s`` is optional (older records lack it)
+NUMERIC_METRICS: tuple[str, ...] = (*(k for k, t in REQUIRED.items() if t is _NUM), "solve_time_s")
 #: required keys of ``record["config"]``
 CONFIG_REQUIRED: dict[str, tuple[type, ...]] = {
     "problem": (str,), "integrator": (str,), "solver": (str,), "dt": (float, int), "seed": (int,),

@@ -33,34 +33,20 @@ LOG_SERIES = ("primal_residual", "dual_residual", "mu")
 COLORS = {"plan": (80, 80, 90), "feedback": (30, 140, 230), "feedforward": (230, 80, 40)}
 
 
-def _segments(robot, q: np.ndarray, extra_fids) -> tuple[list[np.ndarray], np.ndarray]:
-    model, data = robot.model, robot.data
-    pin.framesForwardKinematics(model, data, q)
-    strips = []
-    for i in range(1, model.njoints):
-        p = model.parents[i]
-        if p == 0 and robot.has_free_flyer:
-            continue
-        a = data.oMi[p].translation if p > 0 else np.zeros(3)
-        strips.append(np.array([a, data.oMi[i].translation]))
-    for f in extra_fids:
-        strips.append(np.array([data.oMi[model.frames[f].parentJoint].translation, data.oMf[f].translation]))
-    joints = np.array([data.oMi[i].translation for i in range(1, model.njoints)])
-    return strips, joints
+def _segments(robot, q: np.ndarray, extra_frames) -> tuple[list[np.ndarray], np.ndarray]:
+    """Skeleton strips (`runners.motion_figures.skeleton`) and joint origins at ``q``."""
+    from runners.motion_figures import skeleton
+
+    strips = [np.array(seg) for seg in skeleton(robot, q, extra_frames)]  # runs the forward kinematics
+    return strips, np.array([robot.data.oMi[i].translation for i in range(1, robot.model.njoints)])
 
 
-def _targets(spec) -> tuple[np.ndarray, list[str]]:
-    from problems.terms import ConfigurationTarget, FramePosition
+def _targets(spec, dt: float) -> tuple[np.ndarray, list[str]]:
+    """The task's point targets (`runners.motion_figures.markers`) and their names."""
+    from runners.motion_figures import markers
 
-    pts, labels = [], []
-    for t in spec.terms:
-        if not t.hard:
-            continue
-        if isinstance(t, FramePosition):
-            pts.append(np.asarray(t.target, float)), labels.append(t.name)
-        elif isinstance(t, ConfigurationTarget) and spec.robot.has_free_flyer and np.size(t.target) == spec.robot.nq:
-            pts.append(np.asarray(t.target, float)[:3]), labels.append(t.name)
-    return (np.array(pts) if pts else np.zeros((0, 3))), labels
+    ms = markers(spec, dt)
+    return (np.array([m["pos"] for m in ms]) if ms else np.zeros((0, 3))), [m["name"] for m in ms]
 
 
 def write_rrd(path: str | Path, spec, xs, us, dt: float, trace: list[dict] | None = None, title: str | None = None,
@@ -68,6 +54,7 @@ def write_rrd(path: str | Path, spec, xs, us, dt: float, trace: list[dict] | Non
     """Write the recording to ``path`` (overwritten); return the path."""
     import rerun as rr
 
+    from runners.motion_figures import path_points
     from runners.replay import tracked_frames
 
     path = Path(path)
@@ -79,29 +66,17 @@ def write_rrd(path: str | Path, spec, xs, us, dt: float, trace: list[dict] | Non
     times = dt * np.arange(N + 1)
     frames = tracked_frames(spec)
     extra = list(dict.fromkeys(list(spec.contact_frames) + frames))
-    extra_fids = [robot.frame_id(f) for f in extra]
-    ee_fid = robot.frame_id(frames[0])
 
     rec = rr.RecordingStream("iddp_bench", recording_id=title or spec.name)
     rec.save(str(path))
     rec.send_recording_name(title or spec.name)
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    pts, labels = _targets(spec)
+    pts, labels = _targets(spec, dt)
     if len(pts):
         rec.log("world/targets", rr.Points3D(pts, radii=0.02, colors=(220, 30, 30), labels=labels, show_labels=True),
                 static=True)
 
-    def ee_path(qseq):
-        out = []
-        for q in qseq:
-            if robot.has_free_flyer:
-                out.append(np.asarray(q[:3], float))
-            else:
-                pin.framesForwardKinematics(robot.model, robot.data, q)
-                out.append(robot.data.oMf[ee_fid].translation.copy())
-        return np.array(out)
-
-    plan_path = ee_path(qs)
+    plan_path = path_points(spec, qs)
     rec.log("world/plan/path", rr.LineStrips3D([plan_path], radii=0.004, colors=(255, 140, 0)), static=True)
     mesh_list = _log_meshes(rec, robot) if meshes else {}
 
@@ -109,12 +84,12 @@ def write_rrd(path: str | Path, spec, xs, us, dt: float, trace: list[dict] | Non
     for name, qsim in sims.items():
         ok = ~np.isnan(qsim).any(axis=1)
         if ok.any():
-            rec.log(f"world/replay/{name}/path", rr.LineStrips3D([ee_path(qsim[ok])], radii=0.003, colors=COLORS[name]),
+            rec.log(f"world/replay/{name}/path", rr.LineStrips3D([path_points(spec, qsim[ok])], radii=0.003, colors=COLORS[name]),
                     static=True)
 
     for k in range(N + 1):
         rec.set_time("time", duration=float(times[k]))
-        strips, joints = _segments(robot, qs[k], extra_fids)
+        strips, joints = _segments(robot, qs[k], extra)
         rec.log("world/robot/skeleton", rr.LineStrips3D(strips, radii=0.012, colors=COLORS["plan"]))
         rec.log("world/robot/joints", rr.Points3D(joints, radii=0.018, colors=(40, 40, 40)))
         rec.log("world/plan/ee", rr.Points3D([plan_path[k]], radii=0.02, colors=(255, 140, 0)))
@@ -125,7 +100,7 @@ def write_rrd(path: str | Path, spec, xs, us, dt: float, trace: list[dict] | Non
                     rr.Transform3D(translation=M.translation, quaternion=rr.Quaternion(xyzw=quat)))
         for name, qsim in sims.items():
             if not np.isnan(qsim[k]).any():
-                s, _ = _segments(robot, qsim[k], extra_fids)
+                s, _ = _segments(robot, qsim[k], extra)
                 rec.log(f"world/replay/{name}/skeleton", rr.LineStrips3D(s, radii=0.008, colors=COLORS[name]))
         if k < N:
             for i in range(us.shape[1]):

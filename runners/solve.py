@@ -165,9 +165,8 @@ def run(cfg: DictConfig) -> dict:
                             _extra_overrides(hc.overrides.task))
     run_dir = Path(hc.runtime.output_dir)
     cache_dir = Path(str(cfg.records_dir))
-    rec = {"run_name": name, "constraint_errors": {}, "cost": None, "max_constraint_violation": None,
-           "max_dynamics_defect": None, "initial_state_defect": None, "energy_residual": None,
-           "final_joint_speed": None, "wall_time_s": None, "solve_time_s": None, "time_per_iter_s": None, "trace": [], "iterations": 0}
+    rec = {"run_name": name, "constraint_errors": {}, **dict.fromkeys(records.NUMERIC_METRICS), "trace": [],
+           "iterations": 0}
 
     def config() -> dict:
         return {**choices, "dt": dt, "seed": seed, "N": N, "options": options}

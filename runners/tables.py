@@ -148,7 +148,7 @@ def protocol_runs(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, p
     sel["method"] = [pairs.get((s, i)) for s, i in zip(sel["solver"], sel["integrator"])]
     sel = sel[sel["method"].notna()]
     if not any_options:
-        sel = sel[~sel["run_name"].str.contains("[", regex=False)]
+        sel = sel[collect.default_options(sel)]
     sel["dt"] = sel["dt"].map(_dt_key)
     sel = sel.sort_values(["method", "dt", "seed", "date", "key"], na_position="first")
     sel = sel.drop_duplicates(["method", "dt", "seed"], keep="last")

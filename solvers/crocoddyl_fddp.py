@@ -449,8 +449,6 @@ class CrocoddylFDDP(Solver):
         else:
             status, message = "diverged", (f"Crocoddyl stopped after {len(trace)} iterations "
                                            f"(regularization reached its maximum {solver.reg_max:g})")
-        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
-            status, message = "diverged", "non-finite trajectory"
         K = -_as_array(solver.K).reshape(len(us), us.shape[1], -1)
         return Result(status=status, xs=xs, us=us, iterations=len(trace), trace=trace, K=K, message=message,
                       solver=self.name, timings={"solve": solve_time})

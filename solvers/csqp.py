@@ -25,7 +25,6 @@ import math
 
 import time
 
-import numpy as np
 
 from solvers.base import Solver
 from solvers.crocoddyl_fddp import _as_array, build_problem, guess
@@ -110,8 +109,6 @@ class CSQP(Solver):
             status, message = "max_iter", ""
         else:
             status, message = "diverged", f"CSQP stopped at iteration {iterations} (no acceptable step or QP failure)"
-        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
-            status, message = "diverged", "non-finite trajectory"
         K = -_as_array(solver.K).reshape(len(us), us.shape[1], -1)
         return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, K=K, message=message,
                       solver=self.name, timings={"solve": solve_time})

@@ -69,6 +69,7 @@ import numpy as np
 from numba import njit
 
 from problems.ocp import OCP, BufferedFunction, _maybe_compiled
+from problems.spec import penalty_coefficient
 from solvers.base import Solver, options_from_dict
 from solvers.iddp import _cho_solve
 from solvers.iddp_kernels import _cho_solve_inplace, _cholesky_inplace
@@ -169,7 +170,7 @@ class ResidualGaussNewton:
         run, fin, wsyms, weights = [], [], [], []
         for term in spec.terms:
             stages = spec.stages_of(term, dt)
-            coef = penalty_weight if term.hard else 0.5 * term.weight
+            coef = penalty_coefficient(term, True, penalty_weight)
             target = ca.DM(np.asarray(term.target, float).ravel())
             running = [k for k in stages if k < N]
             if running:  # per-stage weight √(c·scale) on the active stages, 0 elsewhere
@@ -223,9 +224,12 @@ def _guess(spec, ocp):
 
 def linearize(ocp: OCP, xs: np.ndarray, us: np.ndarray, gn: ResidualGaussNewton | None = None) -> Linearization:
     """One batched derivative call of the OCP, then the implicit-function-theorem Jacobians.
-    ``gn``: replace the exact cost Hessian ``ℓ''`` by the residual Gauss–Newton model."""
+    ``gn``: replace the exact cost Hessian ``ℓ''`` by the residual Gauss–Newton model.
+
+    ``lx``, ``lu`` and ``hx`` view the OCP's persistent derivative buffers (`OCP.fused_derivatives`):
+    the next call overwrites them, which is safe because one linearization is alive at a time."""
     N, ndx, nu, nd = ocp.N, ocp.space.ndx, ocp.nu, ocp.n_dynamics
-    d = ocp.derivatives(xs, us, np.zeros((N, ocp.nc)), np.zeros(ocp.nT), exact_hessian=False)
+    d = ocp.fused_derivatives(exact_hessian=False)(xs, us, np.zeros((N, ocp.nc)), np.zeros(ocp.nT))
     rhs = np.concatenate([d.Cx[:, :nd], d.Cu[:, :nd], d.c[:, :nd, None]], axis=2)
     sol = -np.linalg.solve(d.Cy[:, :nd], rhs)  # batched: −F_y⁻¹ [F_x | F_u | F]
     fs = np.empty((N + 1, ndx))
@@ -644,8 +648,6 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, dynamics, options: DDPOpti
     if total_failures:
         note = f"Newton rollout failed in {total_failures} trial step(s)"
         message = f"{message}; {note}" if message else note
-    if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
-        status, message = "diverged", "non-finite trajectory" + (f"; {message}" if message else "")
     K = -bp.K if bp is not None else None
     return Result(status=status, xs=xs, us=us, iterations=len(trace), trace=trace, K=K, message=message,
                   solver="ddp")
@@ -687,7 +689,10 @@ class DDP(Solver):
         dynamics = self.dynamics(spec, integrator, dt)
         # build (or load the compiled) evaluation functions before the clock starts, as every plug-in does
         ocp.values(xs, us)
-        ocp.derivatives(xs, us, np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT), exact_hessian=False)
+        lin = linearize(ocp, xs, us, gn)
+        reduced_gradient(lin)  # and load the numba kernels from their disk cache
+        if self.ddp_options.backend == "numba":
+            backward_pass_compiled(lin, 1.0, True)
         t0 = time.perf_counter()
         result = solve(ocp, xs, us, dynamics, self.ddp_options, callback=callback, gn=gn)
         result.timings["solve"] = time.perf_counter() - t0

@@ -206,8 +206,6 @@ def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph
         status = "max_iter"
     else:
         status = "diverged"
-    if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
-        status = "diverged"
     return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, lams=lams, lamT=lamT,
                   message=status_text, solver=name or plugin, timings={"solve": solve_time})
 

@@ -32,8 +32,19 @@ class Result:
     def __post_init__(self):
         if self.status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
+        # one rule for every solver: a trajectory with NaN/inf is a divergence, whatever the solver said
+        if self.status != "error" and not _finite(self.xs, self.us):
+            self.status = "diverged"
+            self.message = "non-finite trajectory" + (f"; {self.message}" if self.message else "")
 
     @property
     def solver_converged(self) -> bool:
         """The solver's own verdict (the harness decides `success` separately)."""
         return self.status == "converged"
+
+
+def _finite(*arrays) -> bool:
+    try:
+        return all(bool(np.all(np.isfinite(np.asarray(a, float)))) for a in arrays)
+    except (TypeError, ValueError):  # ragged or non-numeric: the harness's evaluation reports it
+        return True

@@ -91,9 +91,6 @@ def test_crocoddyl_constraint_form_matches_transcription():
 
 def test_unsupported_term_is_named():
     class Bogus(Term):
-        def dim(self, robot):
-            return 1
-
         def residual(self, robot, q, v, u, target):
             return q[:1]
 
@@ -184,3 +181,15 @@ def test_crocoddyl_variants_solve(problem, integrator, variant):
     v = ocp.values(r.xs, r.us)
     assert np.max(np.abs(v.c[:, :ocp.n_dynamics])) < 1e-6
     assert np.max(np.abs(v.cT)) < 0.1  # penalized terminal terms, roughly met
+
+
+def test_non_finite_trajectory_is_a_divergence_for_every_solver():
+    from solvers.result import Result
+
+    xs, us = np.zeros((3, 2)), np.zeros((2, 1))
+    xs[1, 0] = np.nan
+    r = Result("converged", xs, us, iterations=4, message="stopped by th_stop")
+    assert r.status == "diverged" and r.message == "non-finite trajectory; stopped by th_stop"
+    assert not r.solver_converged
+    assert Result("error", xs, us, iterations=0).status == "error"  # an error stays an error
+    assert Result("max_iter", np.zeros((3, 2)), us, iterations=9).status == "max_iter"
