@@ -1,4 +1,6 @@
 """The compiled backward pass must not change IDDP's iterates."""
+from fractions import Fraction
+
 import numpy as np
 import pytest
 
@@ -95,63 +97,118 @@ def test_optimized_solver_produces_the_same_iterates(problem, dt, atol, iters, r
     np.testing.assert_allclose([e["alpha"] for e in b.trace[:-1]], [e["alpha"] for e in a.trace[:-1]])
 
 
-def _solve_extended(A, B):
-    """Gaussian elimination with partial pivoting in np.longdouble (the accuracy reference)."""
-    A, B = A.copy(), B.copy()
-    n = A.shape[0]
+def _proximal_quadratic(d, lams, lam_k, lamT, lamT_k, mu, rho, exact=False):
+    """Hessian G and gradient g of the quadratic model whose minimizer is the IDDP step.
+
+    Over z = (δu_0, δx_1, δu_1, ..., δu_{N-1}, δx_N) with δx_0 = 0, eliminating
+    δλ = μ(ĉ + J δ) from eq. (17) leaves  ½ zᵀG z + gᵀz  with, per stage,
+    H_t + μ J_tᵀJ_t + ρ I_w (J_t = [C_x C_u C_y], ĉ = c − (λ − λᵏ)/μ), gradient
+    ∇ℓ + J_tᵀ(λ + μ ĉ), and the terminal h_xx + μ C_TᵀC_T, h_x + C_Tᵀ(λ_T + μ ĉ_T).
+    The backward pass is a block elimination of this system; here it is assembled
+    whole, independently of the recursion. ``exact``: entries are Fractions (the data
+    are doubles, exactly representable), so the system is the exact one."""
+    N, nc, ndx = d.Cx.shape
+    nu = d.Cu.shape[2]
+    nw, n = nu + ndx, N * (nu + ndx)
+    num = Fraction if exact else float
+    dtype = object if exact else float
+    cast = (lambda a: np.vectorize(Fraction, otypes=[object])(np.asarray(a, float))) if exact else np.asarray
+    mu_, rho_ = num(mu), num(rho)
+    G, g = np.zeros((n, n), dtype), np.zeros(n, dtype)
+    if exact:
+        G[:], g[:] = Fraction(0), Fraction(0)
+    for t in range(N):
+        J = cast(np.concatenate([d.Cx[t], d.Cu[t], d.Cy[t]], axis=1))
+        c_hat = cast(d.c[t]) - (cast(lams[t]) - cast(lam_k[t])) / mu_
+        grad = np.concatenate([cast(d.lx[t]), cast(d.lu[t]), np.zeros(ndx, dtype)]) + J.T @ (cast(lams[t]) + mu_ * c_hat)
+        hess = cast(d.H[t]) + mu_ * (J.T @ J)
+        # columns of (δx_t, δu_t, δx_{t+1}) in z; δx_0 = 0 is not a variable
+        cols = np.arange(t * nw - ndx, (t + 1) * nw)
+        keep = cols >= 0
+        cols = cols[keep]
+        G[np.ix_(cols, cols)] += hess[np.ix_(keep, keep)]
+        g[cols] += grad[keep]
+        G[np.arange(t * nw, (t + 1) * nw), np.arange(t * nw, (t + 1) * nw)] += rho_
+    CT = cast(d.CT)
+    cT_hat = cast(d.cT) - (cast(lamT) - cast(lamT_k)) / mu_
+    last = np.arange(n - ndx, n)
+    G[np.ix_(last, last)] += cast(d.hxx) + mu_ * (CT.T @ CT)
+    g[last] += cast(d.hx) + CT.T @ (cast(lamT) + mu_ * cT_hat)
+    return G, g
+
+
+def _solve_exact(G, b):
+    """G z = b in rational arithmetic (G symmetric positive definite: no pivoting needed)."""
+    A = [list(row) + [b[i]] for i, row in enumerate(G)]
+    n = len(A)
     for i in range(n):
-        p = i + int(np.argmax(np.abs(A[i:, i])))
-        A[[i, p]], B[[i, p]] = A[[p, i]], B[[p, i]]
+        Ai, piv = A[i], A[i][i]
+        nz = [k for k in range(i, n + 1) if Ai[k] != 0]
         for j in range(i + 1, n):
-            f = A[j, i] / A[i, i]
-            A[j, i:] -= f * A[i, i:]
-            B[j] -= f * B[i]
-    X = np.zeros_like(B)
+            if A[j][i] != 0:
+                f, Aj = A[j][i] / piv, A[j]
+                for k in nz:
+                    Aj[k] -= f * Ai[k]
+    z = [Fraction(0)] * n
     for i in range(n - 1, -1, -1):
-        X[i] = (B[i] - A[i, i + 1:] @ X[i + 1:]) / A[i, i]
-    return X
+        z[i] = (A[i][n] - sum(A[i][k] * z[k] for k in range(i + 1, n) if A[i][k] != 0)) / A[i][i]
+    return np.array(z, dtype=object)
 
 
-@pytest.mark.skipif(np.finfo(np.longdouble).eps > 1e-18, reason="needs an extended-precision long double")
-def test_backward_pass_accuracy_at_ill_conditioned_start():
-    """At the acrobot's hanging start the first IDDP step, recomputed in extended precision,
-    is matched by the compiled path at least as well as by the NumPy/LAPACK path (within 3×)."""
+def _step_vector(dxs, dus):
+    """The rollout's (δu_t, δx_{t+1}) in the ordering of `_proximal_quadratic`."""
+    return np.concatenate([dus, dxs[1:]], axis=1).ravel()
+
+
+@pytest.mark.parametrize("multipliers", ["zero", "random"])
+def test_backward_pass_accuracy_at_ill_conditioned_start(multipliers):
+    """At the acrobot's hanging start (dt = 0.1) each backend's first IDDP step is checked
+    against the exact solution of the same linear system, with bounds from the analysis
+    that do not depend on how either backend rounds.
+
+    The step solves G z = −g (`_proximal_quadratic`, n = N(nu + ndx) = 50 unknowns) by a
+    block Cholesky elimination (one Cholesky per stage, then the rollout as the
+    substitution). Such an elimination is backward stable: the computed ẑ solves a
+    system perturbed by ‖ΔG‖ ≤ c u ‖G‖, ‖Δg‖ ≤ c u ‖g‖, with c a low-degree polynomial
+    in n (u = eps/2 the unit round-off). We take c = n. Then
+    * normwise backward error (Rigal–Gaches) η = ‖Gẑ + g‖ / (‖G‖‖ẑ‖ + ‖g‖) ≤ c u, the
+      residual computed exactly; it is independent of the conditioning;
+    * relative forward error ‖ẑ − z‖/‖z‖ ≤ 2κη/(1 − κη) ≤ 2κcu/(1 − κcu), κ = κ₂(G)
+      (Higham, Accuracy and Stability, Thm 7.2).
+    At this start κ ≈ 2e13 (λ_min ≈ 3ρ): the forward bound is ≈ 0.25, loose but it
+    still fails on a wrong sign or a missing term (O(1) errors); the backward-error bound
+    (≈ 5.5e-15 against ≈ 1e-17 measured on every OpenBLAS kernel and numba target) is
+    the sharp one. ``random``: λ ≠ λᵏ ≠ 0, so the multiplier terms of eq. (17) count."""
     spec = acrobot.build()
     ocp = transcribe(spec, SemiImplicitEuler(), 0.1)
     xs, us = initial_guess(spec, ocp)
     N, ndx, nu = ocp.N, ocp.space.ndx, ocp.nu
-    lams, lamT = np.zeros((N, ocp.nc)), np.zeros(ocp.nT)
+    zeros, zerosT = np.zeros((N, ocp.nc)), np.zeros(ocp.nT)
+    d = ocp.derivatives(xs, us, zeros, zerosT)  # the derivatives of the first iteration (λ = 0)
+    if multipliers == "zero":
+        lams, lam_k, lamT, lamT_k = zeros, zeros, zerosT, zerosT
+    else:
+        rng = np.random.default_rng(5)
+        lams, lam_k = rng.standard_normal(zeros.shape), rng.standard_normal(zeros.shape)
+        lamT, lamT_k = rng.standard_normal(zerosT.shape), rng.standard_normal(zerosT.shape)
     mu, rho = 10.0, 1e-8
-    d = ocp.derivatives(xs, us, lams, lamT)
-    g = lambda a: np.asarray(a, np.longdouble)  # noqa: E731
-    # the recursion of `iddp.backward_pass` at λ = λᵏ = 0, in long double
-    Vx, Vxx = g(d.hx) + mu * g(d.CT).T @ g(d.cT), g(d.hxx) + mu * g(d.CT).T @ g(d.CT)
-    gains, conds = [None] * N, []
-    for t in range(N - 1, -1, -1):
-        H, Cx, c = g(d.H[t]), g(d.Cx[t]), g(d.c[t])
-        Cw = g(np.concatenate([d.Cu[t], d.Cy[t]], axis=1))
-        Qww = H[ndx:, ndx:].copy()
-        Qww[nu:, nu:] += Vxx
-        Mww = Qww + mu * Cw.T @ Cw + rho * np.eye(nu + ndx, dtype=np.longdouble)
-        Mwx = H[ndx:, :ndx] + mu * Cw.T @ Cx
-        mw = np.concatenate([g(d.lu[t]), Vx]) + mu * Cw.T @ c
-        conds.append(np.linalg.cond(Mww.astype(float)))
-        sol = -_solve_extended(Mww, np.concatenate([mw[:, None], Mwx], axis=1))
-        gains[t] = sol
-        Vx = g(d.lx[t]) + mu * Cx.T @ c + Mwx.T @ sol[:, 0]
-        Vxx = H[:ndx, :ndx] + mu * Cx.T @ Cx + Mwx.T @ sol[:, 1:]
-        Vxx = 0.5 * (Vxx + Vxx.T)
-    dx, ref = np.zeros(ndx, np.longdouble), []
-    for t in range(N):
-        dx = gains[t][nu:, 0] + gains[t][nu:, 1:] @ dx
-        ref.append(dx.astype(float))
-    ref = np.array(ref)
-    assert max(conds) > 1e10  # the premise: this start is ill-conditioned
+    G, g = _proximal_quadratic(d, lams, lam_k, lamT, lamT_k, mu, rho, exact=True)
+    z = _solve_exact(G, -g)
+    Gf, gf, zf = G.astype(float), g.astype(float), z.astype(float)
+    eig = np.linalg.eigvalsh(Gf)
+    kappa = eig[-1] / eig[0]
+    n, u = len(z), np.finfo(float).eps / 2
+    c = n
+    assert eig[0] > 0 and kappa > 1e12, kappa  # the premise: this start is ill-conditioned
+    assert kappa * c * u < 0.5  # ... yet the forward bound below is informative
+    forward_bound = 2 * kappa * c * u / (1 - kappa * c * u)
     dx0 = np.zeros(ndx)
-    err = {}
     for name, bp, roll in (("numpy", iddp.backward_pass, iddp.linear_rollout),
                            ("numba", iddp.backward_pass_compiled, iddp.linear_rollout_compiled)):
-        step = roll(bp(d, lams, lams, lamT, lamT, mu, rho), dx0)[0][1:]
-        err[name] = np.abs(step - ref).max() / np.abs(ref).max()
-    assert err["numba"] <= 1e-5 and err["numpy"] <= 1e-5, err
-    assert err["numba"] <= 3 * err["numpy"], err
+        dxs, dus, _, _ = roll(bp(d, lams, lam_k, lamT, lamT_k, mu, rho), dx0)
+        z_hat = _step_vector(dxs, dus)
+        residual = (G @ np.vectorize(Fraction, otypes=[object])(z_hat) + g).astype(float)
+        eta = np.linalg.norm(residual) / (np.linalg.norm(Gf, 2) * np.linalg.norm(z_hat) + np.linalg.norm(gf))
+        forward = np.linalg.norm(z_hat - zf) / np.linalg.norm(zf)
+        assert eta <= c * u, (name, eta, c * u)
+        assert forward <= forward_bound, (name, forward, forward_bound)
