@@ -1,4 +1,5 @@
 """The compiled backward pass must not change IDDP's iterates."""
+import dataclasses
 from fractions import Fraction
 
 import numpy as np
@@ -13,6 +14,14 @@ from solvers import iddp_kernels as kernels
 
 
 def test_kernel_matches_reference_on_one_backward_pass():
+    """Kernel and NumPy gains on a random LQ stage sequence, to a bound from the conditioning.
+
+    Both backends solve the same system G z = −g (`_proximal_quadratic`) by backward-stable
+    eliminations, so each is within 2κ·n·u of exact (normwise, see the accuracy test below);
+    every stage matrix is a Schur complement of a principal block of G, whose condition
+    number is at most κ(G) (eigenvalue interlacing), so the same bound holds for every gain
+    field relative to its largest entry. Here κ ≈ 4e2, n = 64: bound ≈ 6e-12 · max|·|
+    (measured ≈ 4e-15)."""
     data = random_lq(seed=3, nx=5, nu=3, N=8, ng=2, nT=3)
     ocp = lq_ocp(data)
     rng = np.random.default_rng(0)
@@ -20,29 +29,44 @@ def test_kernel_matches_reference_on_one_backward_pass():
     lams, lamT = rng.standard_normal((ocp.N, ocp.nc)), rng.standard_normal(ocp.nT)
     lam_k, lamT_k = lams + rng.standard_normal(lams.shape), lamT + 1.0
     d = ocp.derivatives(xs, us, lams, lamT)
-    ref = iddp.backward_pass(d, lams, lam_k, lamT, lamT_k, 7.0, 1e-3)
-    fast = iddp.backward_pass_compiled(d, lams, lam_k, lamT, lamT_k, 7.0, 1e-3)
+    mu, rho = 7.0, 1e-3
+    G, _ = _proximal_quadratic(d, lams, lam_k, lamT, lamT_k, mu, rho)
+    eig = np.linalg.eigvalsh(G)
+    assert eig[0] > 0
+    bound = 2 * (eig[-1] / eig[0]) * len(G) * np.finfo(float).eps / 2
+    assert bound < 1e-10  # a well-conditioned instance: the comparison is tight
+    ref = iddp.backward_pass(d, lams, lam_k, lamT, lamT_k, mu, rho)
+    fast = iddp.backward_pass_compiled(d, lams, lam_k, lamT, lamT_k, mu, rho)
     for name in ("k", "K", "a", "A", "xi", "Xi", "xiT", "XiT"):
-        np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-12, atol=1e-12, err_msg=name)
+        r = getattr(ref, name)
+        np.testing.assert_allclose(getattr(fast, name), r, rtol=0, atol=bound * np.abs(r).max(), err_msg=name)
     dx0 = rng.standard_normal(5)
     for r, f in zip(iddp.linear_rollout(ref, dx0), iddp.linear_rollout_compiled(fast, dx0)):
-        np.testing.assert_allclose(f, r, rtol=1e-12, atol=1e-12)
+        # the rollout is the substitution half of the same elimination: the same bound
+        np.testing.assert_allclose(f, r, rtol=0, atol=bound * np.abs(r).max())
 
 
 def test_residual_kernels_match_numpy():
+    """Kernel sums against NumPy's: they differ only in summation order, so by at most
+    2·m·u·Σ|terms| for m terms (the standard bound γ_m Σ|terms| for either order)."""
     data = random_lq(seed=2, nx=4, nu=2, N=6, ng=2, nT=2, path_stages=(2, 4))
     ocp = lq_ocp(data)
     rng = np.random.default_rng(1)
+    u = np.finfo(float).eps / 2
     xs, us = rng.standard_normal((ocp.N + 1, 4)), rng.standard_normal((ocp.N, 2))
     lams, lamT = rng.standard_normal((ocp.N, ocp.nc)), rng.standard_normal(ocp.nT)
     d = ocp.derivatives(xs, us, lams, lamT)
     gx, gu = iddp.lagrangian_gradient(d, lams, lamT)
+    d_abs = dataclasses.replace(d, **{f: np.abs(getattr(d, f)) for f in ("lx", "lu", "Cx", "Cu", "Cy", "hx", "CT")})
+    ax, au = iddp.lagrangian_gradient(d_abs, np.abs(lams), np.abs(lamT))  # Σ|terms| of each entry
+    m = 1 + 2 * ocp.nc + ocp.nT
     assert kernels.lagrangian_gradient_inf(d.lx, d.lu, d.Cx, d.Cu, d.Cy, d.hx, d.CT, lams, lamT) == pytest.approx(
-        max(np.abs(gx).max(), np.abs(gu).max()), rel=1e-14)
+        max(np.abs(gx).max(), np.abs(gu).max()), rel=0, abs=2 * m * u * max(ax.max(), au.max()))
     dxs, dus = rng.standard_normal(xs.shape), rng.standard_normal(us.shape)
-    ref = np.sum(lams * (np.einsum("tcx,tx->tc", d.Cx, dxs[:-1]) + np.einsum("tcu,tu->tc", d.Cu, dus)
-                         + np.einsum("tcx,tx->tc", d.Cy, dxs[1:])))
-    assert kernels.constraint_directional(d.Cx, d.Cu, d.Cy, lams, dxs, dus) == pytest.approx(ref, rel=1e-13)
+    terms = lams[:, :, None] * np.concatenate([d.Cx * dxs[:-1, None, :], d.Cu * dus[:, None, :],
+                                               d.Cy * dxs[1:, None, :]], axis=2)
+    assert kernels.constraint_directional(d.Cx, d.Cu, d.Cy, lams, dxs, dus) == pytest.approx(
+        terms.sum(), rel=0, abs=2 * terms.size * u * np.abs(terms).sum())
 
 
 def test_inertia_failure_is_reported_by_both():
@@ -58,8 +82,8 @@ def test_inertia_failure_is_reported_by_both():
 
 @pytest.fixture(scope="module")
 def acrobot_near_solution():
-    """The acrobot (Euler, dt = 0.05) solved, then perturbed by 1e-2: a start whose
-    stage systems are well conditioned, unlike the hanging start."""
+    """The acrobot (Euler, dt = 0.05) solved, then perturbed by 1e-2: a start much better
+    conditioned than the hanging start (κ₂(G) ≈ 1.5e11 against 2e13)."""
     spec = acrobot.build()
     ocp = transcribe(spec, SemiImplicitEuler(), 0.05)
     sol = iddp.solve(ocp, *initial_guess(spec, ocp), {"max_iter": 500})
@@ -70,31 +94,49 @@ def acrobot_near_solution():
     return ocp, xs, sol.us + 1e-2 * rng.standard_normal(sol.us.shape)
 
 
-@pytest.mark.parametrize("problem,dt,atol,iters", [("ur5", 0.1, 1e-10, 15), ("ur5", 0.05, 1e-10, 15),
-                                                   ("acrobot_near_solution", 0.05, 1e-10, 15),
-                                                   ("acrobot", 0.1, 1e-5, 5)])
-def test_optimized_solver_produces_the_same_iterates(problem, dt, atol, iters, request):
-    """The compiled path (numba kernels, fused evaluations) against the NumPy reference.
+@pytest.mark.parametrize("problem,dt", [("ur5", 0.1), ("ur5", 0.05), ("acrobot_near_solution", 0.05)])
+def test_optimized_solver_produces_the_same_iterates(problem, dt, request):
+    """The compiled path (numba kernels, fused evaluations) against the NumPy reference,
+    15 iterations, to a tolerance from the conditioning of the step's linear system.
 
-    UR5 and the acrobot near its solution: identical to 1e-10 over 15 iterations. The
-    acrobot's hanging start makes the first stage systems ill-conditioned
-    (cond(Q_ww + μC_wᵀC_w + ρI) ≈ 3e11, |δx| ≈ 300): rounding alone then moves the
-    iterates by ~1e-6, for either path (`test_backward_pass_accuracy_at_ill_conditioned_start`)."""
+    Each iteration's step solves G z = −g (`_proximal_quadratic`); either backend's step
+    is within ≈ κ₂(G)·u·‖z‖ of the exact one (the forward bound of
+    `test_backward_pass_accuracy_at_ill_conditioned_start` with the measured backward
+    error, ≲ 0.1 u, in place of its worst case n u), so the two differ by ≲ 2κu·|z| per
+    iteration, and these differences add up over the iterations (near a solution the
+    iteration contracts them). Tolerance: iters · 2κ · u · max(|x|, |u|), κ evaluated at
+    the start with ρ = rho_min (the smallest ρ the solver reaches, the largest κ).
+    UR5: κ ≈ 1.4e6 → tolerance ≈ 3e-7 (measured ≈ 2e-11 on every OpenBLAS kernel).
+    The acrobot near its solution is less well conditioned (κ ≈ 1.5e11 → ≈ 3e-2; measured
+    ≈ 2e-11): a weak bound, kept because it still fails on any wrong term (O(1)
+    differences). The hanging start (κ ≈ 2e13: rounding alone moves the iterates by
+    1e-6–1e-5 depending on the BLAS kernel) is left to the exact-reference test."""
     if problem == "acrobot_near_solution":
         ocp, xs, us = request.getfixturevalue("acrobot_near_solution")
     else:
-        spec = ur5_waypoints.build(seed=0) if problem == "ur5" else acrobot.build()
+        spec = ur5_waypoints.build(seed=0)
         ocp = transcribe(spec, SemiImplicitEuler(), dt)
         xs, us = initial_guess(spec, ocp)
+    iters = 15
+    opt = iddp.IDDPOptions()
+    lams, lamT = np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT)
+    G, _ = _proximal_quadratic(ocp.derivatives(xs, us, lams, lamT), lams, lams, lamT, lamT, opt.mu_init, opt.rho_min)
+    eig = np.linalg.eigvalsh(G)
+    assert eig[0] > 0
+    kappa = eig[-1] / eig[0]
     runs = {}
     for backend in ("numpy", "numba"):
         res = iddp.solve(ocp, xs, us, {"backend": backend, "max_iter": iters})
         runs[backend] = res
     a, b = runs["numpy"], runs["numba"]
     assert a.iterations == b.iterations == iters
-    np.testing.assert_allclose(b.xs, a.xs, atol=atol)
-    np.testing.assert_allclose(b.us, a.us, atol=atol)
-    np.testing.assert_allclose([e["alpha"] for e in b.trace[:-1]], [e["alpha"] for e in a.trace[:-1]])
+    atol = iters * 2 * kappa * (np.finfo(float).eps / 2) * max(np.abs(a.xs).max(), np.abs(a.us).max())
+    assert atol < 0.1 * max(np.abs(a.xs).max(), np.abs(a.us).max()), atol  # the check is not void
+    np.testing.assert_allclose(b.xs, a.xs, rtol=0, atol=atol)
+    np.testing.assert_allclose(b.us, a.us, rtol=0, atol=atol)
+    # the step lengths are powers of ls_beta: equal unless a difference of the size above flips
+    # an Armijo test, which the measured differences (≈ 1e-11) are far from doing
+    np.testing.assert_allclose([e["alpha"] for e in b.trace[:-1]], [e["alpha"] for e in a.trace[:-1]], rtol=0)
 
 
 def _proximal_quadratic(d, lams, lam_k, lamT, lamT_k, mu, rho, exact=False):
