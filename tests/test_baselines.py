@@ -132,6 +132,9 @@ def test_hard_constraint_solvers_agree(ur5_solutions, name, ref, traj_tol):
     ocp = ur5_solutions["ocp"]
     a, b = ur5_solutions[name], ur5_solutions[ref]
     assert a.status == "converged" and b.status == "converged", (a.status, a.message, b.status, b.message)
+    # two solvers' solutions of one problem, each stopped at its own tolerance (primal 1e-8, dual
+    # ~1e-6): they agree to the stopping tolerances times the sensitivity of the optimum, not to
+    # round-off (cost: first order in the dual tolerance, 1e-6 relative); no BLAS kernel comes near
     ca_, cb = ocp.values(a.xs, a.us).total_cost, ocp.values(b.xs, b.us).total_cost
     assert abs(ca_ - cb) <= 1e-6 * abs(cb), (ca_, cb)
     assert np.max(np.abs(a.xs - b.xs)) <= traj_tol

@@ -50,6 +50,8 @@ def test_jacobians_match_finite_differences_on_the_manifold(robots, name, integr
         for y in (space.integrate(phi, 0.1 * rng.standard_normal(space.ndx)), random_state(robot, rng)):
             _, Jx, Ju, Jy = (np.asarray(a) for a in J(x, u, y))
             Fx, Fu, Fy = fd_jacobians(space, F, x, u, y)
+            # central difference, h = 1e-6: truncation h²/6·|F‴| ≈ 2e-13·|F‴|, rounding ≈ u·|F|/h
+            # ≈ 1e-10·|F|; 1e-6·scale covers both with margin, a wrong Jacobian entry fails
             scale = max(1.0, np.abs(Jx).max())
             np.testing.assert_allclose(Jx, Fx, atol=1e-6 * scale)
             np.testing.assert_allclose(Ju, Fu, atol=1e-6 * scale)

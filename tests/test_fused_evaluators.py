@@ -42,6 +42,8 @@ def test_fused_derivatives_equal_the_general_evaluation(iterate):
         ref = ocp.derivatives(xs, us, lams, lamT, exact)
         got = ocp.fused_derivatives(exact)(xs, us, lams, lamT)
         for name in FIELDS:
+            # the same CasADi expressions (no BLAS: no OpenBLAS kernel choice), grouped into one call:
+            # at most a reordering of short sums, a few u = 1.1e-16 relative; 1e-14 ≈ 90 u
             np.testing.assert_allclose(getattr(got, name), getattr(ref, name), rtol=1e-14, atol=1e-14, err_msg=name)
         assert got.terminal_cost == pytest.approx(ref.terminal_cost, rel=1e-14)
 
@@ -81,6 +83,7 @@ def test_compiled_merit_and_slope_match_reference_and_finite_differences(iterate
     assert fast.slope(d, dxs, dus, lam_k, lamT_k, mu, duals) == pytest.approx(slope, rel=1e-12)
     # the slope is the derivative of the merit along the trial path α ↦ (xs ⊕ αδx, us + αδu, λ + αδλ)
     fast.set_direction(xs, dxs, us, dus)
+    # central difference of the merit: truncation h²/6·|m‴| ≈ 2e-13·|m‴|, rounding ≈ u·|v0|/h ≈ 1e-10·|v0|
     h = 1e-6
     plus = fast.merit(fast.trial(h), lam_k, lamT_k, mu, duals, h)
     minus = fast.merit(fast.trial(-h), lam_k, lamT_k, mu, duals, -h)

@@ -81,6 +81,8 @@ def test_jacobians_match_manifold_finite_differences(name, scheme):
             fd[:, j] = (vals[0] - vals[1]) / (2 * h)
         err = np.max(np.abs(J - fd))
         assert np.all(np.isfinite(J))
+        # central difference: truncation h²/6·|F‴| ≈ 2e-11·|F‴| plus rounding ≈ u·|F|/h ≈ 1e-11·|F|;
+        # 1e-6 leaves room for |F‴|, |F| up to ~1e4 relative to |J|; a wrong Jacobian entry fails
         assert err <= 1e-6 * max(1.0, np.max(np.abs(J))), f"{name}/{scheme}: |J - FD| = {err:.2e}"
 
 
