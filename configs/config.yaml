@@ -11,6 +11,7 @@ dt: 0.05          # integration time step [s]; the problem's horizon T must be a
 seed: 0           # instance seed (waypoints of ur5_waypoints); an integer
 verbose: true     # one progress line every `print_every` iterations
 print_every: 10
+max_stages: 5000   # ceiling on N = problem.T/dt (the paper's grids and make bench use N <= 1000)
 force: false      # recompute even when results/records/<key>.json holds a (non-error) record
 records_dir: ${hydra:runtime.cwd}/results/records   # the records cache, one <key>.json (+ .npz) per run
 replay: none      # physical check: none | mujoco (replay the solution in MuJoCo at 1 ms, with the solver's

@@ -15,6 +15,14 @@ class Integrator(ABC):
     name: str = ""
     explicit: bool = False
 
+    def __init__(self, **options):
+        # no integrator has options today: an unknown key is a configuration error naming it
+        if options:
+            raise ValueError(f"unknown integrator option(s) {sorted(options)}: integrator={self.name} has no options")
+
+    def check_problem(self, spec) -> None:
+        """Raise ValueError when this integrator cannot transcribe ``spec`` (before any solve)."""
+
     def state_space(self, robot, spec) -> RobotStateSpace:
         return robot.state_space()
 

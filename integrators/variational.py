@@ -98,6 +98,11 @@ class ConstrainedVariationalIntegrator(VariationalIntegrator):
 
     name = "variational_constrained"
 
+    def check_problem(self, spec) -> None:
+        if not spec.contact_frames:
+            raise ValueError(f"integrator=variational_constrained needs a problem with contacts (contact_frames, "
+                             f"e.g. solo8_bowing, solo12_spin); problem {spec.name!r} has none")
+
     @staticmethod
     def _contacts(robot, spec) -> tuple[list[int], np.ndarray]:
         frames = list(spec.contact_frames)

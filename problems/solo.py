@@ -9,6 +9,9 @@ from problems.robot import Robot
 
 #: contact frames of Solo-8 and Solo-12 (example-robot-data URDFs)
 FEET = ("FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT")
+#: the feet are held by contact constraints, which only this integrator models (paper eq. 31);
+#: any other integrator would solve a robot floating without its contacts
+CONTACT_INTEGRATORS = ("variational_constrained",)
 
 
 def standing_configuration(robot: Robot, reference: str = "standing") -> np.ndarray:

@@ -14,8 +14,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from problems import validation as check
 from problems.robot import Robot
-from problems.solo import FEET, base_pose, standing_configuration
+from problems.solo import CONTACT_INTEGRATORS, FEET, base_pose, standing_configuration
 from problems.spec import ProblemSpec
 from problems.terms import ConfigurationTarget, ControlEffort, JointVelocity, SelectedJointVelocity
 
@@ -29,9 +30,10 @@ def build(T: float = 1.5, yaw_times: Sequence[float] | None = None, yaw: float =
     base rotation about the vertical. ``base_weight``: running cost keeping the base's
     position, roll and pitch at the start (tangent rows 0–4 of ``q ⊖ q0``; 0 = off).
     ``seed`` is accepted for sweep uniformity; the task has no random data."""
-    t1, t2 = (T / 3, 2 * T / 3) if yaw_times is None else (float(yaw_times[0]), float(yaw_times[1]))
-    if not 0 < t1 < t2 < T:
-        raise ValueError(f"problem.yaw_times must satisfy 0 < t1 < t2 < T={T}, got {[t1, t2]}")
+    check.task_common(T, tolerance, control_weight=control_weight, velocity_weight=velocity_weight,
+                      base_weight=base_weight)
+    t1, t2 = (T / 3, 2 * T / 3) if yaw_times is None else check.increasing_times("problem.yaw_times", yaw_times, 2, T)
+    check.real("problem.yaw", yaw)
     robot = Robot("solo12")
     q0 = standing_configuration(robot)
     q_left, q_right = base_pose(q0, yaw=yaw), base_pose(q0, yaw=-yaw)
@@ -46,5 +48,5 @@ def build(T: float = 1.5, yaw_times: Sequence[float] | None = None, yaw: float =
         SelectedJointVelocity("at_rest", times=[T], hard=True, target=np.zeros(len(BASE)), selection=BASE),
     ]
     return ProblemSpec(name="solo12_spin", robot=robot, T=T, q0=q0, v0=np.zeros(robot.nv), terms=terms,
-                       tolerance=tolerance, contact_frames=list(FEET),
+                       tolerance=tolerance, contact_frames=list(FEET), integrators=CONTACT_INTEGRATORS,
                        info={"yaw": yaw, "yaw_times": [t1, t2]})

@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from problems import validation as check
 from problems.robot import Robot
-from problems.solo import FEET, base_pose, standing_configuration
+from problems.solo import CONTACT_INTEGRATORS, FEET, base_pose, standing_configuration
 from problems.spec import ProblemSpec
 from problems.terms import ConfigurationTarget, ControlEffort, JointVelocity, SelectedJointVelocity
 
@@ -28,10 +29,12 @@ def build(T: float = 1.0, bow_time: float | None = None, bow_depth: float = 0.05
     """``bow_time`` defaults to ``T/2``; ``bow_depth`` [m] lowers the base, ``bow_pitch``
     [rad] tilts it nose-down (positive about the base y axis). ``seed`` is accepted for
     sweep uniformity; the task has no random data."""
+    check.task_common(T, tolerance, control_weight=control_weight, velocity_weight=velocity_weight)
     if bow_time is None:
         bow_time = 0.5 * T
-    if not 0 < bow_time < T:
-        raise ValueError(f"problem.bow_time must be in (0, T={T}), got {bow_time}")
+    check.real("problem.bow_time", bow_time, gt=0, lt=T)
+    check.real("problem.bow_depth", bow_depth)
+    check.real("problem.bow_pitch", bow_pitch)
     robot = Robot("solo8")
     q0 = standing_configuration(robot)
     q_bow = base_pose(q0, dz=-bow_depth, pitch=bow_pitch)
@@ -44,5 +47,5 @@ def build(T: float = 1.0, bow_time: float | None = None, bow_depth: float = 0.05
                               selection=SAGITTAL_BASE),
     ]
     return ProblemSpec(name="solo8_bowing", robot=robot, T=T, q0=q0, v0=np.zeros(robot.nv), terms=terms,
-                       tolerance=tolerance, contact_frames=list(FEET),
+                       tolerance=tolerance, contact_frames=list(FEET), integrators=CONTACT_INTEGRATORS,
                        info={"q_bow": q_bow.tolist(), "bow_time": bow_time})

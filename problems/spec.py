@@ -26,6 +26,14 @@ class ProblemSpec:
     tolerance: float = 1e-6  #: a hard task constraint counts as met when |r|∞ ≤ tolerance
     contact_frames: list[str] = field(default_factory=list)  # feet held fixed (constrained integrator)
     info: dict[str, Any] = field(default_factory=dict)  # waypoints etc., for reports
+    #: integrator names the task is meaningful with (None = any), e.g. contact tasks need the
+    #: constrained variational integrator; checked by `check_integrator` before any solve
+    integrators: tuple[str, ...] | None = None
+
+    def check_integrator(self, integrator) -> None:
+        if self.integrators is not None and integrator.name not in self.integrators:
+            raise ValueError(f"problem {self.name!r} supports integrator in {list(self.integrators)}, "
+                             f"got {integrator.name!r}")
 
     @property
     def x0(self) -> np.ndarray:

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from problems import validation as check
 from problems.robot import Robot
 from problems.spec import ProblemSpec
 from problems.terms import ControlEffort, FramePosition, FrameVelocity, GravityCompensatedEffort, JointVelocity
@@ -26,7 +27,8 @@ def sample_waypoints(robot: Robot, frame: str, q_center: np.ndarray, spread: flo
             out.append(p)
             if len(out) == n:
                 return np.array(out)
-    raise RuntimeError("could not sample waypoints above min_height; lower it or widen the spread")
+    raise ValueError(f"could not sample {n} waypoints above problem.min_height={min_height:g} m in 10000 draws "
+                     f"with problem.waypoint_spread={spread:g}: lower problem.min_height")
 
 
 def build(seed: int = 0, T: float = 1.0, waypoint_times: Sequence[float] = (0.3, 0.7),
@@ -37,10 +39,18 @@ def build(seed: int = 0, T: float = 1.0, waypoint_times: Sequence[float] = (0.3,
     """``terminal_rest``: ``joint_velocity`` (v_N = 0) or ``ee_velocity`` (6D end-effector
     twist = 0). Both mean "at rest" away from singularities; see paper/PROTOCOL.md.
     ``effort``: running cost on ``u − g(q)`` (``gravity_compensated``) or on ``u`` (``torque``)."""
-    if not 0 < waypoint_times[0] < waypoint_times[1] < T:
-        raise ValueError(f"waypoint_times must satisfy 0 < t0 < t1 < T={T}, got {list(waypoint_times)}")
+    check.task_common(T, tolerance, control_weight=control_weight, velocity_weight=velocity_weight)
+    check.integer("seed", seed)
+    waypoint_times = check.increasing_times("problem.waypoint_times", waypoint_times, 2, T)
+    check.real("problem.waypoint_spread", waypoint_spread, ge=0)
+    check.real("problem.min_height", min_height)
+    check.choice("problem.terminal_rest", terminal_rest, ("joint_velocity", "ee_velocity"))
+    check.choice("problem.effort", effort, ("gravity_compensated", "torque"))
     robot = Robot("ur5")
-    q0 = np.asarray(q0, float)
+    q0 = check.vector("problem.q0", q0, robot.nq, f"robot ur5: nq = {robot.nq}")
+    if not isinstance(ee_frame, str) or not robot.model.existFrame(ee_frame):
+        raise ValueError(f"problem.ee_frame must be a frame of robot ur5 (e.g. tool0, ee_link, wrist_3_link), "
+                         f"got {ee_frame!r}")
     pts = sample_waypoints(robot, ee_frame, q0, waypoint_spread, 3, seed, min_height)
     rest = {
         "joint_velocity": lambda: JointVelocity("terminal_rest", times=[T], hard=True, target=np.zeros(robot.nv)),

@@ -22,8 +22,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
-from hydra.utils import instantiate
 from omegaconf import OmegaConf
+
+from runners.targets import instantiate
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "experiment" / "bench.yaml"
@@ -33,12 +34,12 @@ PHASES = ("derivatives", "backward_pass", "linear_rollout", "line_search")
 def plugin(kind: str, name: str, overrides: dict | None = None):
     """A solver / integrator instance from its config file, with overrides."""
     cfg = OmegaConf.load(ROOT / "configs" / kind / f"{name}.yaml")
-    return instantiate(OmegaConf.merge(cfg, overrides or {}))
+    return instantiate(OmegaConf.merge(cfg, overrides or {}), kind)
 
 
 def problem(name: str, seed: int = 0, **overrides):
     cfg = OmegaConf.merge(OmegaConf.load(ROOT / "configs" / "problem" / f"{name}.yaml"), overrides)
-    return instantiate(cfg, seed=seed)
+    return instantiate(cfg, "problem", seed=seed)
 
 
 def measure(solver, spec, integrator, dt: float) -> dict:

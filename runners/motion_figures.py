@@ -44,7 +44,7 @@ LIFT = np.array([0.0, 0.0, 0.1])  # heading arrows are drawn this far above the 
 def load_run(run_dir: str | Path):
     """``(spec, xs, us, dt, record)`` from a run directory of `runners.solve`, or from a cached
     record ``results/records/<key>.json`` (its trajectory is ``<key>.npz`` beside it)."""
-    from hydra.utils import instantiate
+    from runners.targets import instantiate
 
     run_dir = Path(run_dir)
     if run_dir.suffix == ".json":
@@ -55,7 +55,7 @@ def load_run(run_dir: str | Path):
         raise FileNotFoundError(f"{run_dir} must contain record.json and trajectory.npz (a runners.solve run directory)")
     record = json.loads(rec_path.read_text())
     cfg = record["config"]
-    spec = instantiate(cfg["options"]["problem"], seed=cfg["seed"])
+    spec = instantiate(cfg["options"]["problem"], "options.problem", seed=cfg["seed"])  # a record is data: allowlisted
     with np.load(npz_path) as z:
         xs, us = np.array(z["xs"]), np.array(z["us"])
     return spec, xs, us, float(cfg["dt"]), record

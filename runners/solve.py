@@ -10,8 +10,9 @@ in the cache (``records_dir/<key>.json``; reused unless its status is ``error``
 or ``force=true``), time the solve call alone, score the returned trajectory
 with `runners.metrics.evaluate`, and write ``record.json`` (+ ``trajectory.npz``)
 atomically into the Hydra run directory and the records cache. A solver that
-raises still produces a record (``status: error``) and the process exits 0, so
-a sweep goes on.
+raises still produces a record (``status: error``); a single run then exits 1, a
+sweep goes on. Only callables of the suite's packages may be named by ``_target_``
+(`runners.targets`; refused by name before import, exit 2).
 
 Optional physical check and visualization (``replay=mujoco``, ``viz=rerun``):
 ``replay=mujoco`` plays the solution back in MuJoCo at 1 ms (`runners.replay`), with the
@@ -35,16 +36,15 @@ import hydra
 import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
-from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from runners import records
+from runners import records, targets
 from runners.metrics import evaluate
 from runners.progress import REJECTED_FILE
 
 #: top-level keys that change how a run is executed or reported, not what is computed
 _RUNTIME_KEYS = {"problem", "integrator", "solver", "method", "experiment", "dt", "seed", "force", "records_dir",
-                 "verbose", "print_every", "replay", "viz"}
+                 "verbose", "print_every", "replay", "viz", "max_stages"}
 #: allowed values of the optional post-processing keys
 REPLAY_CHOICES, VIZ_CHOICES = ("none", "mujoco"), ("none", "rerun")
 
@@ -74,6 +74,12 @@ def _validate_scalars(cfg: DictConfig) -> tuple[float, int]:
     for key, allowed in (("replay", REPLAY_CHOICES), ("viz", VIZ_CHOICES)):
         if _choice(cfg, key) not in allowed:
             raise ConfigError(f"{key} must be one of {list(allowed)}, got {cfg.get(key)!r}")
+    rd = cfg.get("records_dir")
+    if not isinstance(rd, str) or not rd.strip():
+        raise ConfigError(f"records_dir must be a directory path (a non-empty string), got {rd!r}")
+    ms = cfg.get("max_stages")
+    if not isinstance(ms, int) or isinstance(ms, bool) or ms < 1:
+        raise ConfigError(f"max_stages must be an integer >= 1 (the ceiling on N = problem.T/dt), got {ms!r}")
     return float(dt), int(seed)
 
 
@@ -83,15 +89,25 @@ def _choice(cfg: DictConfig, key: str) -> str:
     return "none" if value is None else str(value)
 
 
-def _check_horizon(T, dt: float) -> int:
+def _check_horizon(T, dt: float, max_stages: int) -> int:
+    """N = T/dt: ``problem.T`` a number > 0, a whole multiple of ``dt``, N within ``max_stages``."""
     from problems.spec import horizon_steps
+    from problems.validation import real
 
     try:
-        return horizon_steps(float(T), dt)
+        T = real("problem.T", T, gt=0)
+    except ValueError as e:
+        raise ConfigError(f"{e} (the horizon in seconds)") from None
+    if T / dt > max_stages + 0.5:
+        raise ConfigError(f"dt={dt:g} with problem.T={T:g} gives N = T/dt = {T / dt:.6g} stages, above the ceiling "
+                          f"max_stages={max_stages}: allowed dt >= T/max_stages = {T / max_stages:g} "
+                          f"(or raise max_stages)")
+    try:
+        return horizon_steps(T, dt)
     except ValueError:
         examples = ", ".join(f"{T / n:g}" for n in (10, 20, 50, 100))
-        raise ConfigError(f"dt={dt:g} does not divide the problem horizon problem.T={float(T):g} "
-                          f"(T/dt = {float(T) / dt:.6g} must be a whole number); allowed: dt = T/n, e.g. {examples}") from None
+        raise ConfigError(f"dt={dt:g} does not divide the problem horizon problem.T={T:g} "
+                          f"(T/dt = {T / dt:.6g} must be a whole number); allowed: dt = T/n, e.g. {examples}") from None
 
 
 def _check_grid(spec, dt: float) -> None:
@@ -104,14 +120,19 @@ def _check_grid(spec, dt: float) -> None:
 
 
 def _build(group: str, cfg: DictConfig, choice: str, **kwargs):
-    """Instantiate one plug-in. A bad option (ValueError/TypeError/KeyError from the constructor)
-    or a ``_target_`` that cannot be located is a ConfigError; anything else (a missing optional
-    library, a failed instance generation) propagates and becomes an error record."""
+    """Instantiate one plug-in. A ``_target_`` outside the allowlist (runners/targets.py) or one
+    that cannot be located, or a bad option (ValueError/TypeError/KeyError from the constructor,
+    where each plug-in validates its options) is a ConfigError; anything else (a missing
+    optional library, a failed instance generation) propagates and becomes an error record."""
     try:
-        return instantiate(cfg[group], **kwargs)
+        return targets.instantiate(cfg[group], group, **kwargs)
+    except targets.TargetNotAllowed as e:
+        raise ConfigError(str(e)) from None
     except InstantiationException as e:
         cause = e.__cause__
-        if cause is None or isinstance(cause, (ValueError, TypeError, KeyError)) or "Error locating target" in str(e):
+        if isinstance(cause, (ValueError, TypeError, KeyError)):  # the plug-in's own message names the key
+            raise ConfigError(f"{group}={choice}: {cause}") from None
+        if cause is None or "Error locating target" in str(e):
             raise ConfigError(f"invalid {group} configuration ({group}={choice}): {e}") from None
         raise
 
@@ -157,9 +178,14 @@ def _summary(rec: dict, cached: bool = False) -> str:
 def run(cfg: DictConfig) -> dict:
     """Validate, solve (or reuse the cached record), write the record; return it."""
     hc = HydraConfig.get()
+    try:  # every _target_, nested ones included, by name before anything is imported
+        targets.check_config(cfg)
+    except targets.TargetNotAllowed as e:
+        raise ConfigError(str(e)) from None
     dt, seed = _validate_scalars(cfg)
+    max_stages = int(cfg.max_stages)
     choices = {g: str(hc.runtime.choices.get(g)) for g in ("problem", "integrator", "solver")}
-    N = _check_horizon(cfg.problem.T, dt) if "T" in cfg.problem else None  # before building the robot
+    N = _check_horizon(cfg.problem.T, dt, max_stages) if "T" in cfg.problem else None  # before building the robot
     options = {g: OmegaConf.to_container(cfg[g], resolve=True) for g in ("problem", "integrator", "solver")}
     name = records.run_name(choices["problem"], choices["integrator"], choices["solver"], dt, seed,
                             _extra_overrides(hc.overrides.task))
@@ -201,17 +227,15 @@ def run(cfg: DictConfig) -> dict:
                 _visualize(spec, dt, cached, z["xs"], z["us"], run_dir)
         return cached
 
-    # a cache hit needs no robot, no CasADi: answer it before building anything (a cached
-    # sweep then costs a config composition per run); `viz` needs the problem, so it waits
-    if N is not None and _choice(cfg, "viz") != "rerun":
-        cached = lookup(records.record_key(config()))
-        if cached is not None:
-            return serve(cached)
+    def build_failed(exc: Exception) -> dict:
+        """e.g. a solver library missing: record it, keep the sweep going"""
+        rec.update(key=records.record_key(config()), config=config(), status="error", success=False,
+                   solver_converged=False, message="building the run failed: " + _error_message(exc))
+        return _finish(rec, None, cache_dir, run_dir)
 
+    # the plug-ins validate their options when constructed (cheap: no robot, no CasADi), so a
+    # bad option is refused before the cache is consulted and before any robot is loaded
     try:
-        spec = _build("problem", cfg, choices["problem"], seed=seed)
-        N = _check_horizon(spec.T, dt)
-        _check_grid(spec, dt)
         integrator = _build("integrator", cfg, choices["integrator"])
         solver = _build("solver", cfg, choices["solver"])
         try:
@@ -220,10 +244,29 @@ def run(cfg: DictConfig) -> dict:
             raise ConfigError(f"solver={choices['solver']} with integrator={choices['integrator']}: {e}") from None
     except ConfigError:
         raise
-    except Exception as exc:  # noqa: BLE001 — e.g. a solver library missing: record it, keep the sweep going
-        rec.update(key=records.record_key(config()), config=config(), status="error", success=False,
-                   solver_converged=False, message="building the run failed: " + _error_message(exc))
-        return _finish(rec, None, cache_dir, run_dir)
+    except Exception as exc:  # noqa: BLE001
+        return build_failed(exc)
+
+    # a cache hit needs no robot, no CasADi: answer it before building the problem (a cached
+    # sweep then costs a config composition per run); `viz` needs the problem, so it waits
+    if N is not None and _choice(cfg, "viz") != "rerun":
+        cached = lookup(records.record_key(config()))
+        if cached is not None:
+            return serve(cached)
+
+    try:
+        spec = _build("problem", cfg, choices["problem"], seed=seed)  # the task validates its options first
+        N = _check_horizon(spec.T, dt, max_stages)
+        _check_grid(spec, dt)
+        try:
+            spec.check_integrator(integrator)
+            integrator.check_problem(spec)
+        except ValueError as e:
+            raise ConfigError(f"problem={choices['problem']} with integrator={choices['integrator']}: {e}") from None
+    except ConfigError:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        return build_failed(exc)
 
     rec.update(config=config(), key=records.record_key(config()))
     cached = lookup(rec["key"])
@@ -322,21 +365,31 @@ def _in_multirun() -> bool:
     return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
 
 
-@hydra.main(config_path="../configs", config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def run_job(cfg: DictConfig) -> None:
+    """One job: exit 2 for a refused configuration (nothing built, nothing solved; the run
+    directory holds ``rejected.json`` saying why), exit 1 when the run's record has status
+    ``error`` (the solver or the build raised; the record says why). Inside a sweep neither
+    stops the other runs: a rejected job is listed and the sweep exits 2 at the end
+    (runners/progress.py); an error record is a finished run."""
+    rejected = Path(HydraConfig.get().runtime.output_dir) / REJECTED_FILE
+    rejected.unlink(missing_ok=True)  # a reused run directory: the verdict is this run's
     try:
-        run(cfg)
+        rec = run(cfg)
     except ConfigError as e:
         print(f"config error: {e}", file=sys.stderr, flush=True)
+        records.write_json_atomic(rejected, {"error": str(e), "overrides": list(HydraConfig.get().overrides.task)})
         if not _in_multirun():
             raise SystemExit(2) from None
-        # inside a sweep, one bad combination (e.g. a dt that does not divide T) must not stop the
-        # others: the job says why it was rejected, the sweep goes on and exits 2 at the end
-        # (runners/progress.py), with every valid run's record written
-        hc = HydraConfig.get()
-        records.write_json_atomic(Path(hc.runtime.output_dir) / REJECTED_FILE,
-                                  {"error": str(e), "overrides": list(hc.overrides.task)})
+        return
+    if rec.get("status") == "error" and not _in_multirun():
+        raise SystemExit(1)
+
+
+@hydra.main(config_path="../configs", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_job(cfg)
 
 
 if __name__ == "__main__":
-    main()
+    with targets.hydra_guard():  # the composed config's _target_s are checked before Hydra instantiates any
+        main()

@@ -35,6 +35,7 @@ from typing import Callable
 
 import numpy as np
 
+from problems import validation as check
 from solvers.base import Solver, UnsupportedProblem
 from solvers.result import Result
 
@@ -406,8 +407,12 @@ class CrocoddylFDDP(Solver):
             raise ValueError(f"solver.variant must be one of {list(SOLVER_VARIANTS)}, got {variant!r}")
         if rk4_cost not in RK4_COST_MODES:
             raise ValueError(f"solver.rk4_cost must be one of {list(RK4_COST_MODES)}, got {rk4_cost!r}")
-        if not penalty_weight > 0:
-            raise ValueError(f"solver.penalty_weight must be > 0, got {penalty_weight}")
+        check.real("solver.penalty_weight", penalty_weight, gt=0)
+        check.integer("solver.max_iter", max_iter, ge=0)
+        check.real("solver.th_stop", th_stop, gt=0)
+        check.real("solver.reg_init", reg_init, ge=0, none=True)
+        check.integer("solver.nthreads", nthreads, ge=1)
+        check.boolean("solver.verbose", verbose)
         super().__init__(penalty_weight=penalty_weight, variant=variant, max_iter=max_iter, th_stop=th_stop,
                          reg_init=reg_init, rk4_cost=rk4_cost, nthreads=nthreads, verbose=verbose)
         self.penalty_weight, self.variant, self.max_iter = float(penalty_weight), variant, int(max_iter)

@@ -26,6 +26,7 @@ import math
 import time
 
 
+from problems import validation as check
 from solvers.base import Solver
 from solvers.crocoddyl_fddp import _as_array, build_problem, guess
 from solvers.result import Result
@@ -67,6 +68,18 @@ class CSQP(Solver):
                  **options):
         if options:
             raise ValueError(f"unknown csqp option(s) {sorted(options)}; allowed: {sorted(self._ALLOWED)}")
+        check.integer("solver.max_iter", max_iter, ge=0)
+        check.real("solver.termination_tolerance", termination_tolerance, gt=0)
+        check.real("solver.eps_abs", eps_abs, ge=0)
+        check.real("solver.eps_rel", eps_rel, ge=0)
+        if eps_abs == 0 and eps_rel == 0:
+            raise ValueError("solver.eps_abs and solver.eps_rel cannot both be 0 (the QP would never meet its tolerance)")
+        check.integer("solver.max_qp_iters", max_qp_iters, ge=1)
+        check.boolean("solver.use_filter_line_search", use_filter_line_search)
+        check.real("solver.mu_dynamic", mu_dynamic)  # < 0 = from the multipliers
+        check.real("solver.mu_constraint", mu_constraint)
+        check.integer("solver.nthreads", nthreads, ge=1)
+        check.boolean("solver.verbose", verbose)
         super().__init__(max_iter=max_iter, termination_tolerance=termination_tolerance, eps_abs=eps_abs,
                          eps_rel=eps_rel, max_qp_iters=max_qp_iters, use_filter_line_search=use_filter_line_search,
                          mu_dynamic=mu_dynamic, mu_constraint=mu_constraint, nthreads=nthreads, verbose=verbose)

@@ -70,6 +70,7 @@ from numba import njit
 
 from problems.ocp import OCP, BufferedFunction, _maybe_compiled
 from problems.spec import penalty_coefficient
+from problems import validation as check
 from solvers.base import Solver, options_from_dict
 from solvers.iddp import _cho_solve
 from solvers.iddp_kernels import _cho_solve_inplace, _cholesky_inplace
@@ -130,6 +131,24 @@ class DDPOptions:
             raise ValueError("solver.n_alphas must be >= 1, max_iter and newton_max_iter >= 0")
         if not self.th_stop > 0:
             raise ValueError(f"solver.th_stop must be > 0, got {self.th_stop}")
+        check.integer("solver.max_iter", self.max_iter, ge=0)
+        check.integer("solver.n_alphas", self.n_alphas, ge=1)
+        check.integer("solver.newton_max_iter", self.newton_max_iter, ge=0)
+        check.integer("solver.print_every", self.print_every, ge=1)
+        for key in ("reg_vxx", "verbose"):
+            check.boolean(f"solver.{key}", getattr(self, key))
+        check.real("solver.th_stop", self.th_stop, gt=0)
+        check.real("solver.reg_min", self.reg_min, ge=0)
+        check.real("solver.reg_max", self.reg_max, ge=self.reg_min)
+        check.real("solver.reg_init", self.reg_init, ge=self.reg_min, le=self.reg_max, none=True)
+        check.real("solver.reg_increase", self.reg_increase, gt=1)
+        check.real("solver.reg_decrease", self.reg_decrease, gt=1)
+        check.real("solver.th_stepdec", self.th_stepdec, gt=0, le=1)
+        check.real("solver.th_stepinc", self.th_stepinc, ge=0, lt=1)
+        check.real("solver.th_acceptstep", self.th_acceptstep, gt=0, lt=1)
+        check.real("solver.th_acceptnegstep", self.th_acceptnegstep, gt=0)
+        check.real("solver.th_grad", self.th_grad, ge=0)
+        check.real("solver.newton_tol", self.newton_tol, gt=0)
 
 
 # -- linearized dynamics -----------------------------------------------------------------
@@ -662,8 +681,8 @@ class DDP(Solver):
 
     def __init__(self, penalty_weight: float = 600.0, compile: bool = False, cache_dir: str | None = None,
                  **options):
-        if not penalty_weight > 0:
-            raise ValueError(f"solver.penalty_weight must be > 0, got {penalty_weight}")
+        check.real("solver.penalty_weight", penalty_weight, gt=0)
+        check.boolean("solver.compile", compile)
         super().__init__(**options)
         self.ddp_options = DDPOptions.from_dict(self.options)  # fail early on a bad option
         self.options.update(penalty_weight=penalty_weight, compile=compile, cache_dir=cache_dir)

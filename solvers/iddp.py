@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 
+from problems import validation as check
 from problems.ocp import OCP, StageDerivatives
 from solvers.base import Solver, options_from_dict
 from solvers.bcl import bcl_initial, bcl_update
@@ -71,6 +72,23 @@ class IDDPOptions:
         if self.hessian_multipliers not in ("current", "estimate"):
             raise ValueError(f"solver.hessian_multipliers must be 'current' or 'estimate', "
                              f"got {self.hessian_multipliers!r}")
+        check.integer("solver.max_iter", self.max_iter, ge=0)
+        check.integer("solver.print_every", self.print_every, ge=1)
+        for key in ("exact_hessian", "verbose"):
+            check.boolean(f"solver.{key}", getattr(self, key))
+        for key in ("tol_primal", "tol_dual", "mu_init", "eta0", "omega0", "rho_init", "rho_min"):
+            check.real(f"solver.{key}", getattr(self, key), gt=0)
+        check.real("solver.mu_factor", self.mu_factor, ge=1)  # 1 = fixed penalty weight
+        check.real("solver.mu_max", self.mu_max, ge=self.mu_init)
+        check.real("solver.rho_max", self.rho_max, ge=max(self.rho_init, self.rho_min))
+        # ρ must grow when the inertia is wrong, or the inertia loop never ends
+        check.real("solver.rho_increase", self.rho_increase, gt=1)
+        check.real("solver.rho_decrease", self.rho_decrease, gt=0, le=1)
+        check.real("solver.bcl_alpha", self.bcl_alpha, gt=0, le=1)
+        check.real("solver.bcl_beta", self.bcl_beta, gt=0, le=1)
+        check.real("solver.armijo_c1", self.armijo_c1, gt=0, lt=1)
+        check.real("solver.ls_beta", self.ls_beta, gt=0, lt=1)
+        check.real("solver.alpha_min", self.alpha_min, gt=0, le=1)
 
 
 @dataclass
@@ -472,6 +490,7 @@ class IDDP(Solver):
     def __init__(self, compile: bool = False, cache_dir: str | None = None, **options):
         super().__init__(**options)
         self.iddp_options = IDDPOptions.from_dict(self.options)  # fails early on a bad option
+        check.boolean("solver.compile", compile)
         self.compile, self.cache_dir = compile, cache_dir
 
     def solve_problem(self, spec, integrator, dt, callback=None) -> Result:

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from problems import validation as check
 from solvers.base import Solver, UnsupportedProblem
 from solvers.result import Result
 
@@ -237,6 +238,9 @@ class _NLPSolver(Solver):
                              f"'tol'] (pass {self.plugin}'s own options under 'options')")
         if graph not in ("mx", "sx"):
             raise ValueError(f"solver.graph must be 'mx' or 'sx', got {graph!r}")
+        check.integer("solver.max_iter", max_iter, ge=0)
+        check.real("solver.tol", tol, gt=0)
+        check.mapping("solver.options", options)
         super().__init__(max_iter=max_iter, tol=tol, graph=graph, options=dict(options or {}))
         self.max_iter, self.tol, self.graph = int(max_iter), float(tol), graph
         self.solver_options = dict(options or {})
