@@ -121,16 +121,6 @@ class DDPOptions:
             raise ValueError(f"solver.hessian must be one of {list(HESSIANS)}, got {self.hessian!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"solver.backend must be one of {list(BACKENDS)}, got {self.backend!r}")
-        if not (0 <= self.reg_min <= self.reg_max):
-            raise ValueError(f"need 0 <= solver.reg_min <= solver.reg_max, got {self.reg_min}, {self.reg_max}")
-        if self.reg_init is not None and not (self.reg_min <= self.reg_init <= self.reg_max):
-            raise ValueError(f"solver.reg_init must lie in [reg_min, reg_max], got {self.reg_init}")
-        if not (self.reg_increase > 1 and self.reg_decrease > 1):
-            raise ValueError("solver.reg_increase and solver.reg_decrease must be > 1")
-        if self.n_alphas < 1 or self.max_iter < 0 or self.newton_max_iter < 0:
-            raise ValueError("solver.n_alphas must be >= 1, max_iter and newton_max_iter >= 0")
-        if not self.th_stop > 0:
-            raise ValueError(f"solver.th_stop must be > 0, got {self.th_stop}")
         check.integer("solver.max_iter", self.max_iter, ge=0)
         check.integer("solver.n_alphas", self.n_alphas, ge=1)
         check.integer("solver.newton_max_iter", self.newton_max_iter, ge=0)

@@ -54,7 +54,8 @@ PLUGIN = textwrap.dedent('''
 def solve(tmp: Path, *args: str, run: str = "run", multirun: bool = False) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "runners.solve", *(["-m"] if multirun else []), *args,
            f"records_dir={tmp / 'rec'}", f"hydra.run.dir={tmp / run}", f"hydra.sweep.dir={tmp / 'sweep'}"]
-    env = {**os.environ, "PYTHONPATH": f"{tmp}:{ROOT}"}
+    # the test-only plug-ins (PLUGIN) live outside the suite: allowlisted from the environment only
+    env = {**os.environ, "PYTHONPATH": f"{tmp}:{ROOT}", "IDDP_BENCH_EXTRA_TARGETS": "test_plugins"}
     return subprocess.run(cmd, capture_output=True, text=True, cwd=tmp, env=env, timeout=300)
 
 
@@ -147,7 +148,7 @@ def test_solver_exception_becomes_an_error_record(tmp_path):
     (tmp_path / "test_plugins.py").write_text(PLUGIN)
     args = ("problem=acrobot", "dt=0.1", "solver._target_=test_plugins.Boom")
     proc = solve(tmp_path, *args)
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 1, proc.stderr  # the solver raised: exit 1, and the record says why
     assert "solver blew up on purpose" in proc.stderr
     rec = read_record(tmp_path / "run" / "record.json")
     assert rec["status"] == "error" and rec["success"] is False and rec["solver_converged"] is False
@@ -159,14 +160,14 @@ def test_solver_exception_becomes_an_error_record(tmp_path):
     assert not (tmp_path / "run" / "trajectory.npz").exists()
     # an error record is not a cached success: the next run solves again
     again = solve(tmp_path, *args, run="run2")
-    assert again.returncode == 0 and "cached" not in again.stdout
+    assert again.returncode == 1 and "cached" not in again.stdout
     assert "solver blew up on purpose" in again.stderr
 
 
 def test_missing_solver_library_becomes_an_error_record(tmp_path):
     (tmp_path / "test_plugins.py").write_text(PLUGIN)
     proc = solve(tmp_path, "problem=acrobot", "dt=0.1", "solver._target_=test_plugins.NeedsMissingLibrary")
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 1, proc.stderr
     rec = read_record(tmp_path / "run" / "record.json")
     assert rec["status"] == "error" and "not_an_installed_library_xyz" in rec["message"]
     assert rec["message"].startswith("building the run failed")
@@ -185,7 +186,7 @@ def test_success_is_measured_not_taken_from_the_solver(tmp_path):
     assert rec["trace"][0]["mu"] is None and rec["trace"][0]["alpha"] is None  # NaN, inf → null
     # a result of the wrong shape is recorded as an error, not a crash
     proc = solve(tmp_path, "problem=acrobot", "dt=0.1", "solver._target_=test_plugins.BadShape", run="run2")
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 1, proc.stderr
     rec = read_record(tmp_path / "run2" / "record.json")
     assert rec["status"] == "error" and "evaluation of the returned trajectory failed" in rec["message"]
 
