@@ -61,8 +61,8 @@ def check_name(key: str, name: Any) -> str:
         raise TargetNotAllowed(
             f"{key}={name} is not allowed (refused before importing it): a _target_ may only name a callable "
             f"of the packages {list(allowed)}"
-            + ("" if key.startswith("hydra.") else f"; Hydra's own plugins {list(HYDRA_PACKAGES)} only under hydra.*")
-            + f"; other packages of your own: set {EXTRA_ENV}=pkg before starting")
+            + ("" if key.startswith("hydra.") else " (Hydra's own plugins under hydra.* only)")
+            + f"; packages of your own: {EXTRA_ENV}=pkg in the environment")
     return name
 
 

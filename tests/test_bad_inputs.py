@@ -184,6 +184,17 @@ def test_target_attack_is_refused_and_creates_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []  # refused before Hydra made a run directory
 
 
+def test_sweep_refuses_a_foreign_target_per_job(tmp_path):
+    """Swept values are not in the composed top-level config: each job checks its own, by name."""
+    proc = _cli(tmp_path, "-m", "integrator._target_=subprocess.run,os.system", "+integrator._args_=[[touch,pwned]]",
+                f"records_dir={tmp_path / 'rec'}", f"hydra.sweep.dir={tmp_path / 'sweep'}")
+    assert proc.returncode == 2, proc.stderr
+    assert "2 run(s) rejected" in proc.stderr
+    assert "integrator._target_=subprocess.run is not allowed" in proc.stderr
+    assert "integrator._target_=os.system is not allowed" in proc.stderr
+    assert not (tmp_path / "pwned").exists() and not (tmp_path / "rec").exists()
+
+
 def test_single_run_config_error_exits_2_with_the_reason_in_the_run_dir(tmp_path):
     proc = _cli(tmp_path, "solver.mu_init=0", f"records_dir={tmp_path / 'rec'}", f"hydra.run.dir={tmp_path / 'run'}")
     assert proc.returncode == 2, proc.stderr
@@ -242,19 +253,17 @@ def test_record_options_are_allowlisted_too(tmp_path):
         load_run(tmp_path)
 
 
-@pytest.mark.parametrize("launcher", ["basic", "local", "slurm"])
-def test_every_shipped_target_passes(launcher):
-    """The suite's own configs (every group option, the launchers, the progress callback)."""
-    groups = {g: sorted(p.stem for p in (CONFIGS / g).glob("*.yaml")) for g in ("problem", "integrator", "solver")}
-    launch = [] if launcher == "basic" else [f"hydra/launcher={launcher}"]
+def test_every_shipped_target_passes():
+    """The suite's own configs: every group option, both launchers, the progress callback."""
+    runs = [[f"{g}={p.stem}"] for g in ("problem", "integrator", "solver") for p in sorted((CONFIGS / g).glob("*.yaml"))]
+    runs += [["hydra/launcher=local"], ["hydra/launcher=slurm"]]
     with initialize_config_dir(str(CONFIGS), version_base="1.3", job_name="solve"):
-        for group, names in groups.items():
-            for name in names:
-                cfg = compose("config", overrides=[f"{group}={name}", *launch], return_hydra_config=True)
-                found = dict(targets.iter_targets(cfg))
-                assert {"problem._target_", "integrator._target_", "solver._target_",
-                        "hydra.callbacks.progress._target_", "hydra.launcher._target_"} <= set(found)
-                for key, value in found.items():
-                    if not key.startswith("hydra."):  # Hydra locates its plugins itself
-                        targets.locate(key, value)
-                    targets.check_name(key, value)
+        for overrides in runs:
+            cfg = compose("config", overrides=overrides, return_hydra_config=True)
+            found = dict(targets.iter_targets(cfg))
+            assert {"problem._target_", "integrator._target_", "solver._target_",
+                    "hydra.callbacks.progress._target_", "hydra.launcher._target_"} <= set(found)
+            for key, value in found.items():
+                targets.check_name(key, value)
+                if not key.startswith("hydra."):  # Hydra locates (and checks) its own plugins
+                    targets.locate(key, value)
