@@ -1,18 +1,37 @@
-"""Compile CasADi functions to C once and cache the shared objects on disk.
+"""Compile CasADi functions to C once and cache the verified shared objects on disk.
 
-The cache key is a hash of the function's serialization, so it changes whenever
-the robot, the integrator, the terms or the CasADi version change, and never
-otherwise. Parallel sweep workers may race to build the same library: each
-builds in a private temporary directory and publishes with an atomic rename.
+The cache key hashes everything the machine code depends on: the function's serialized
+graph, the CasADi version, the compiler (resolved path and ``--version`` line), the
+platform (machine, OS, Python ABI) and the compiler flags. Each library
+``<name>_<key>.so`` has a sidecar ``<name>_<key>.json`` holding the key's inputs and the
+library's sha256; a library is loaded only if its sidecar exists, names exactly the
+current inputs and matches the file's hash. Anything else (a corrupted or truncated
+file, a library built elsewhere on a shared home directory, a file planted without a
+matching sidecar) is rebuilt, never loaded.
+
+The sidecar protects integrity, not authenticity: whoever can write the cache directory
+can also write a consistent sidecar, so keep the cache (``IDDP_BENCH_CACHE``, default
+``~/.cache/iddp-bench/casadi``) private.
+
+Parallel sweep workers may race to build the same library: each builds in a private
+temporary directory and publishes the ``.so`` and then the sidecar, each with an atomic
+``os.replace``. Builds are reproducible (the compiler runs in the temporary directory on
+relative paths, so no temporary path is embedded), hence a racing publisher replaces a
+library by identical bytes.
 """
 from __future__ import annotations
 
 import hashlib
+import json
 import os
+import platform
 import shutil
 import subprocess
+import sys
+import sysconfig
 import tempfile
 import time
+from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
@@ -21,37 +40,136 @@ DEFAULT_CACHE = Path(os.environ.get("IDDP_BENCH_CACHE", Path.home() / ".cache" /
 #: seconds spent compiling in this process, by function name (reported by bench and the notes)
 COMPILE_LOG: dict[str, float] = {}
 
-
 DEFAULT_FLAGS = "-O1"
+COMPILER = "gcc"
+#: version of the sidecar layout (a change rebuilds every library)
+SIDECAR_FORMAT = 1
+
+
+@lru_cache(maxsize=None)
+def toolchain(compiler: str = COMPILER) -> dict[str, str]:
+    """What, besides the graph and the flags, determines the compiled code (queried once per process)."""
+    path = shutil.which(compiler)
+    if path is None:
+        raise RuntimeError(f"compiling CasADi functions (solver option compile=true) needs the C compiler "
+                           f"{compiler!r} on PATH; install it or set compile=false")
+    proc = subprocess.run([path, "--version"], capture_output=True, text=True)
+    lines = proc.stdout.strip().splitlines()
+    return {
+        "compiler": os.path.realpath(path),
+        "compiler_version": lines[0].strip() if proc.returncode == 0 and lines else "unknown",
+        "machine": platform.machine(),
+        "system": platform.system(),
+        "python_abi": sysconfig.get_config_var("SOABI") or sys.implementation.cache_tag,
+        "casadi": ca.__version__,
+    }
+
+
+def key_inputs(fn: ca.Function, flags: str = DEFAULT_FLAGS) -> dict[str, str | int]:
+    """Everything the cache key hashes; the sidecar stores exactly this."""
+    return {"format": SIDECAR_FORMAT, "name": fn.name(),
+            "graph_sha256": hashlib.sha256(fn.serialize().encode()).hexdigest(),
+            **toolchain(), "flags": flags}
+
+
+def _key_of(inputs: dict) -> str:
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()[:24]
 
 
 def cache_key(fn: ca.Function, flags: str = DEFAULT_FLAGS) -> str:
-    """Stable identifier of a CasADi function's computation graph (and of non-default compiler flags)."""
-    h = hashlib.sha256(fn.serialize().encode())
-    h.update(ca.__version__.encode())
-    if flags != DEFAULT_FLAGS:  # the default is left out so existing caches stay valid
-        h.update(flags.encode())
-    return h.hexdigest()[:24]
+    """Stable identifier of a compiled library: graph, CasADi, compiler, platform and flags."""
+    return _key_of(key_inputs(fn, flags))
+
+
+def sidecar_path(lib: Path) -> Path:
+    return lib.with_suffix(".json")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def verify(lib: Path, inputs: dict) -> str | None:
+    """``None`` if ``lib`` may be loaded, else why not (no sidecar, other inputs, hash mismatch)."""
+    side = sidecar_path(lib)
+    if not lib.is_file():
+        return "no library"
+    try:
+        meta = json.loads(side.read_text())
+    except FileNotFoundError:
+        return "no sidecar"
+    except (OSError, ValueError) as e:
+        return f"unreadable sidecar ({e})"
+    if not isinstance(meta, dict) or meta.get("inputs") != inputs:
+        theirs = meta.get("inputs") if isinstance(meta, dict) and isinstance(meta.get("inputs"), dict) else {}
+        diff = [k for k in sorted(set(inputs) | set(theirs)) if theirs.get(k) != inputs.get(k)]
+        return "sidecar names other inputs: " + ", ".join(f"{k}={theirs.get(k)!r} (here {inputs.get(k)!r})" for k in diff)
+    if meta.get("sha256") != _sha256(lib):
+        return "sha256 of the library differs from its sidecar"
+    return None
+
+
+def _compile(c_file: str, out: str, flags: str, cwd: str) -> None:
+    """Run the compiler in ``cwd`` on relative paths (no temporary directory ends up in the binary)."""
+    cmd = [toolchain()["compiler"], "-shared", "-fPIC", flags, "-o", out, c_file, "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling {c_file} failed: {proc.stderr[-2000:]}")
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _build(fn: ca.Function, lib: Path, inputs: dict) -> None:
+    """Generate C, compile, publish the ``.so`` and then its sidecar (each atomically)."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+        src = lib.with_suffix(".c").name
+        gen = ca.CodeGenerator(src, {"with_header": False})
+        gen.add(fn)
+        gen.generate(tmp + os.sep)
+        _compile(src, lib.name, str(inputs["flags"]), cwd=tmp)
+        out = Path(tmp) / lib.name
+        digest = _sha256(out)
+        os.replace(out, lib)  # the temporary directory is in the cache directory: same file system
+    sidecar = {"inputs": inputs, "sha256": digest, "built": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    _write_atomic(sidecar_path(lib), (json.dumps(sidecar, indent=1, sort_keys=True) + "\n").encode())
+    COMPILE_LOG[fn.name()] = COMPILE_LOG.get(fn.name(), 0.0) + time.perf_counter() - t0
+
+
+def _load(name: str, lib: Path) -> ca.Function:
+    return ca.external(name, str(lib))
 
 
 def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = DEFAULT_FLAGS) -> ca.Function:
-    """Return ``fn`` as an external compiled function, building it if it is not cached."""
+    """Return ``fn`` as an external compiled function, building it unless a verified library is cached."""
     cache = Path(cache_dir) if cache_dir else DEFAULT_CACHE
     cache.mkdir(parents=True, exist_ok=True)
-    key = cache_key(fn, flags)
-    lib = cache / f"{fn.name()}_{key}.so"
-    if not lib.exists():
-        t0 = time.perf_counter()
-        with tempfile.TemporaryDirectory(dir=cache) as tmp:
-            src = f"{fn.name()}_{key}.c"
-            gen = ca.CodeGenerator(src, {"with_header": False})
-            gen.add(fn)
-            gen.generate(tmp + os.sep)
-            out = Path(tmp) / lib.name
-            cmd = ["gcc", "-shared", "-fPIC", flags, "-o", str(out), str(Path(tmp) / src), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:
-                raise RuntimeError(f"compiling {fn.name()} failed: {proc.stderr[-2000:]}")
-            shutil.move(str(out), str(lib))  # atomic within one filesystem
-        COMPILE_LOG[fn.name()] = COMPILE_LOG.get(fn.name(), 0.0) + time.perf_counter() - t0
-    return ca.external(fn.name(), str(lib))
+    inputs = key_inputs(fn, flags)
+    lib = cache / f"{fn.name()}_{_key_of(inputs)}.so"
+    why = verify(lib, inputs)
+    if why is not None and why != "no library":
+        print(f"[codegen] not loading {lib} ({why}): rebuilding it", file=sys.stderr)
+    # a second attempt covers a concurrent publisher caught between its .so and its sidecar
+    for _ in range(2):
+        if why is None:
+            return _load(fn.name(), lib)
+        _build(fn, lib, inputs)
+        why = verify(lib, inputs)
+    raise RuntimeError(f"the library {lib} just built does not verify ({why})")
