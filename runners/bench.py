@@ -163,7 +163,7 @@ def _machine() -> str:
 def _versions() -> str:
     from runners.records import PACKAGES, _version
 
-    return ", ".join(f"{p} {_version(p) or '?'}" for p in (*PACKAGES, "numba"))
+    return ", ".join(f"{p} {_version(p) or '?'}" for p in PACKAGES)
 
 
 def plots(scal: dict, prof: dict, labels: list[str], out_dir: Path) -> list[str]:

@@ -4,7 +4,7 @@
     python -m runners.manifest write <experiment> <sweep dir> [args...]
 
 After an experiment's multirun, `write` lists the record keys its jobs produced (from the run
-directories' record.json), with the code version and a hash of every config file and of the
+directories' record.json), with the code version, the numeric stack's versions and a hash of every config file and of the
 sweep's extra arguments. `check` succeeds only if all of these are unchanged and every listed
 record is still in the cache and not an error; anything else (a config edit, a code edit, a
 deleted record, other ARGS) makes `make tables` launch the sweep, whose cache hits are then
@@ -37,7 +37,8 @@ def write(experiment: str, sweep_dir: Path, args: list[str], manifests: Path = M
     keys = sorted({json.loads(p.read_text())["key"] for p in Path(sweep_dir).glob("*/record.json")})
     out = manifests / f"{experiment}.json"
     records.write_json_atomic(out, {"experiment": experiment, "code_version": records.code_version(),
-                                    "config_hash": config_hash(args), "keys": keys})
+                                    "stack": records.stack_versions(), "config_hash": config_hash(args),
+                                    "keys": keys})
     return out
 
 
@@ -46,7 +47,9 @@ def check(experiment: str, args: list[str], manifests: Path = MANIFESTS, records
     if not path.exists():
         return False
     m = json.loads(path.read_text())
-    if m.get("code_version") != records.code_version() or m.get("config_hash") != config_hash(args) or not m["keys"]:
+    # the listed keys were made with this code and this stack: another version means other keys
+    if (m.get("code_version") != records.code_version() or m.get("stack") != records.stack_versions()
+            or m.get("config_hash") != config_hash(args) or not m["keys"]):
         return False
     for key in m["keys"]:
         rec = records_dir / f"{key}.json"

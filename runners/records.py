@@ -5,9 +5,11 @@ atomically (temp file in the same directory, then ``os.replace``) so a crashed
 or interrupted sweep never leaves a half-written record, and validated on load.
 
 The cache key of a run is ``sha256(canonical JSON of the resolved config + code
-version)``; the code version is the git commit plus a hash of the working-tree
-sources of ``problems/ integrators/ solvers/ runners/``, so an uncommitted edit
-invalidates cached records too.
+version + numeric stack)``; the code version is a hash of the working-tree sources
+that compute a result (`SOURCE_DIRS`), so an uncommitted edit invalidates cached
+records too, and the numeric stack is the installed version of every package in
+`PACKAGES` (and Python's), the same list the provenance block records: a record
+made with another Pinocchio, CasADi, NumPy… is recomputed, not reused.
 """
 from __future__ import annotations
 
@@ -35,8 +37,10 @@ ROOT = Path(__file__).resolve().parent.parent
 #: regress, bench) is deliberately left out: editing a table format must not invalidate the cache.
 SOURCE_DIRS = ("problems", "integrators", "solvers", "runners/solve.py", "runners/metrics.py", "runners/records.py",
                "runners/replay.py", "runners/mujoco_model.py")
-#: packages whose versions go into every record's provenance
-PACKAGES = ("pin", "crocoddyl", "mim-solvers", "casadi", "numpy")
+#: the numeric stack: packages that compute a record (dynamics, solvers, code generation, linear
+#: algebra, compiled kernels, robot models, the MuJoCo replay). Their versions are part of every
+#: record key and of its provenance block.
+PACKAGES = ("pin", "crocoddyl", "mim-solvers", "casadi", "numpy", "numba", "scipy", "example-robot-data", "mujoco")
 
 _NUM = (int, float, type(None))  # a metric may be null (error record, NaN)
 #: required top-level keys and their JSON types
@@ -246,10 +250,22 @@ def code_version(root: Path = ROOT) -> str:
     return f"src-{source_hash(root)[:16]}"
 
 
-def record_key(resolved_config: dict, version: str | None = None) -> str:
-    """sha256 of the canonical JSON of the resolved config and the code version."""
+@lru_cache(maxsize=None)
+def _stack() -> tuple[tuple[str, str | None], ...]:
+    return tuple({**{p: _version(p) for p in PACKAGES}, "python": platform.python_version()}.items())
+
+
+def stack_versions() -> dict[str, str | None]:
+    """Installed version of every package of `PACKAGES` (None if absent), and Python's (read once per process)."""
+    return dict(_stack())
+
+
+def record_key(resolved_config: dict, version: str | None = None, stack: dict | None = None) -> str:
+    """sha256 of the canonical JSON of the resolved config, the code version and the numeric stack."""
     version = code_version() if version is None else version
-    return hashlib.sha256(canonical_json({"config": resolved_config, "code_version": version}).encode()).hexdigest()
+    stack = stack_versions() if stack is None else stack
+    payload = {"config": resolved_config, "code_version": version, "stack": stack}
+    return hashlib.sha256(canonical_json(payload).encode()).hexdigest()
 
 
 def _fmt(value: Any) -> str:
@@ -288,7 +304,7 @@ def _version(pkg: str) -> str | None:
 def provenance() -> dict:
     """Where and with what a record was produced."""
     return {
-        "packages": {**{p: _version(p) for p in PACKAGES}, "python": platform.python_version()},
+        "packages": stack_versions(),
         "git_sha": git_sha(),
         "code_version": code_version(),
         "cpu": _cpu_model(),

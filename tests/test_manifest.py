@@ -22,6 +22,12 @@ def test_manifest_skips_only_when_everything_is_unchanged(tmp_path):
     (recs / "k2.json").write_text(json.dumps({"key": "k2", "status": "converged"}))
     m = json.loads((mans / "exp.json").read_text())
     assert m["keys"] == ["k1", "k2"] and m["code_version"] == records.code_version()
+    m["stack"] = {**m["stack"], "casadi": "0.0.1"}
+    (mans / "exp.json").write_text(json.dumps(m))
+    assert not manifest.check("exp", ["a=1"], manifests=mans, records_dir=recs)  # another numeric stack
+    m["stack"] = records.stack_versions()
+    (mans / "exp.json").write_text(json.dumps(m))
+    assert manifest.check("exp", ["a=1"], manifests=mans, records_dir=recs)
     m["code_version"] = "src-other"
     (mans / "exp.json").write_text(json.dumps(m))
     assert not manifest.check("exp", ["a=1"], manifests=mans, records_dir=recs)  # the code changed

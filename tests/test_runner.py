@@ -51,8 +51,15 @@ PLUGIN = textwrap.dedent('''
 ''')
 
 
-def solve(tmp: Path, *args: str, run: str = "run", multirun: bool = False) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "runners.solve", *(["-m"] if multirun else []), *args,
+#: `python -m runners.solve` in a process where importlib.metadata reports another NumPy version
+OTHER_NUMPY = ("import runpy, sys\nfrom importlib import metadata\nreal = metadata.version\n"
+               "metadata.version = lambda p: '0.0.0-other' if p == 'numpy' else real(p)\n"
+               "runpy.run_module('runners.solve', run_name='__main__', alter_sys=True)")
+
+
+def solve(tmp: Path, *args: str, run: str = "run", multirun: bool = False,
+          launcher: tuple[str, ...] = ("-m", "runners.solve")) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, *launcher, *(["-m"] if multirun else []), *args,
            f"records_dir={tmp / 'rec'}", f"hydra.run.dir={tmp / run}", f"hydra.sweep.dir={tmp / 'sweep'}"]
     env = {**os.environ, "PYTHONPATH": f"{tmp}:{ROOT}"}
     return subprocess.run(cmd, capture_output=True, text=True, cwd=tmp, env=env, timeout=300)
@@ -120,6 +127,18 @@ def test_second_run_is_cached_and_force_recomputes(first_run):
     other = solve(tmp, "problem=acrobot", "dt=0.1", "solver.max_iter=1", run="run4")
     assert other.returncode == 0 and "cached" not in other.stdout
     assert json.loads((tmp / "run4" / "record.json").read_text())["key"] != rec["key"]
+
+
+def test_another_numeric_stack_misses_the_cache(first_run):
+    """The same configuration under another (reported) NumPy version is solved again, under a new key."""
+    tmp, _ = first_run
+    rec = json.loads((tmp / "run" / "record.json").read_text())
+    other = solve(tmp, *FAST, run="run_stack", launcher=("-c", OTHER_NUMPY))
+    assert other.returncode == 0, other.stderr
+    assert "cached" not in other.stdout and other.stdout.count("[iddp] it=") == 2
+    new = json.loads((tmp / "run_stack" / "record.json").read_text())
+    assert new["key"] != rec["key"] and new["provenance"]["packages"]["numpy"] == "0.0.0-other"
+    assert new["config"] == rec["config"] and (tmp / "rec" / f"{rec['key']}.json").exists()
 
 
 @pytest.mark.parametrize("args, needles", [

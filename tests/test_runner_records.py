@@ -138,9 +138,25 @@ def test_run_name_is_deterministic():
     assert a == b == "acrobot-rk4-iddp-dt0.1-seed0[problem.T=2.0,solver.mu_init=100]"
 
 
+def test_record_key_misses_when_a_package_version_changes(monkeypatch):
+    cfg = {"problem": "acrobot", "dt": 0.1, "seed": 0}
+    key = record_key(cfg, version="v1")
+    assert record_key(cfg, version="v1", stack=records.stack_versions()) == key
+    real = records._version
+    for pkg in records.PACKAGES:
+        monkeypatch.setattr(records, "_version", lambda p, pkg=pkg: "0.0.0-other" if p == pkg else real(p))
+        records._stack.cache_clear()
+        assert record_key(cfg, version="v1") != key, pkg
+        assert records.provenance()["packages"][pkg] == "0.0.0-other"  # the key hashes what provenance shows
+    monkeypatch.setattr(records, "_version", real)
+    records._stack.cache_clear()
+    assert record_key(cfg, version="v1") == key
+
+
 def test_provenance_fields():
     prov = records.provenance()
-    assert set(prov["packages"]) == {"pin", "crocoddyl", "mim-solvers", "casadi", "numpy", "python"}
+    assert set(prov["packages"]) == {*records.PACKAGES, "python"}
+    assert {"pin", "crocoddyl", "mim-solvers", "casadi", "numpy", "numba"} <= set(records.PACKAGES)
     assert prov["packages"]["numpy"] == np.__version__
     assert prov["code_version"] == records.code_version()
     assert prov["date"].endswith("+00:00") and prov["hostname"] and prov["cpu"]
