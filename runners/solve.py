@@ -192,8 +192,10 @@ def run(cfg: DictConfig) -> dict:
         cached_json, cached_npz = cache_dir / f"{cached['key']}.json", cache_dir / f"{cached['key']}.npz"
         print(f"cached: {cached_json}")
         run_dir.mkdir(parents=True, exist_ok=True)
-        if cached_npz.exists():
+        try:  # no exists() check first: a concurrent writer may replace the file in between
             shutil.copyfile(cached_npz, run_dir / "trajectory.npz")
+        except FileNotFoundError:
+            pass
         records.write_record(run_dir / "record.json", cached)
         print(_summary(cached, cached=True))
         if spec is not None and _choice(cfg, "viz") == "rerun" and cached_npz.exists():
@@ -305,9 +307,10 @@ def _finish(rec: dict, result, cache_dir: Path, run_dir: Path) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     if result is not None:
         records.write_trajectory(cached_npz, result.xs, result.us)
-        shutil.copyfile(cached_npz, run_dir / "trajectory.npz")
-    elif cached_npz.exists():
-        cached_npz.unlink()  # no stale trajectory beside an error record
+        # from the result, not copied from the shared cache, which a concurrent sweep may rewrite meanwhile
+        records.write_trajectory(run_dir / "trajectory.npz", result.xs, result.us)
+    else:
+        cached_npz.unlink(missing_ok=True)  # no stale trajectory beside an error record (another writer may race)
     records.write_record(cached_json, rec)
     records.write_record(run_dir / "record.json", rec)
     if rec["status"] == "error":
