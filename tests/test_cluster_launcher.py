@@ -27,7 +27,9 @@ def test_submitit_local_sweep_writes_both_records(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=300,
                           env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
-    assert "(launcher: submitit_local)" in proc.stdout and "[sweep 2/2 100%]" in proc.stdout
+    # per-job progress lines are printed by the submitit worker processes (into their .submitit logs);
+    # the launching process prints the header and the summary
+    assert "(launcher: submitit_local)" in proc.stdout and "[sweep] finished: 2 runs" in proc.stdout
     recs = [read_record(p) for p in sorted((tmp_path / "records").glob("*.json"))]
     assert sorted(r["config"]["seed"] for r in recs) == [0, 1]
     for rec in recs:
