@@ -121,6 +121,10 @@ class OCP:
             self._fused[key] = FusedDerivatives(self, bool(exact_hessian))
         return self._fused[key]
 
+    def maybe_compiled(self, fn: ca.Function) -> ca.Function:
+        """``fn`` compiled to C (cached on disk) when this OCP is compiled, else ``fn`` itself."""
+        return _maybe_compiled(self, fn)
+
     def trial_evaluator(self) -> "TrialEvaluator":
         """Persistent one-call evaluator of a line-search trial point (problems/fused.py)."""
         from problems.fused import TrialEvaluator

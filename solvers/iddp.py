@@ -53,6 +53,9 @@ class IDDPOptions:
     exact_hessian: bool = True  #: λ·F'' terms in Q (eq. 9); False = Gauss–Newton
     backend: str = "numba"  #: "numba": compiled kernels and fused OCP evaluations; "numpy": the straightforward reference
     hessian_multipliers: str = "current"  #: λ in λ·F'': "current" (eq. 9) or "estimate" (λᵏ + μc)
+    rollout: str = "linear"  #: "linear" (eq. 13, the paper's) or "nonlinear" (F = 0 solved by Newton along the feedback policy)
+    mu_dynamics_factor: float = 1.0  #: penalty of the dynamics rows μ_dyn = factor·μ (1: one μ for all rows, as the paper)
+    multiplier_update: str = "newton"  #: inner λ after a step: "newton" (λ + αδλ, eq. 13) or "primal" (λᵏ + μc)
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
     print_every: int = 1
@@ -69,6 +72,10 @@ class IDDPOptions:
             raise ValueError(f"solver.merit must be 'al' or 'pdal', got {self.merit!r}")
         if self.backend not in _BACKENDS:
             raise ValueError(f"solver.backend must be one of {sorted(_BACKENDS)}, got {self.backend!r}")
+        if self.multiplier_update not in ("newton", "primal"):
+            raise ValueError(f"solver.multiplier_update must be 'newton' or 'primal', got {self.multiplier_update!r}")
+        if self.rollout not in ("linear", "nonlinear"):
+            raise ValueError(f"solver.rollout must be 'linear' or 'nonlinear', got {self.rollout!r}")
         if self.hessian_multipliers not in ("current", "estimate"):
             raise ValueError(f"solver.hessian_multipliers must be 'current' or 'estimate', "
                              f"got {self.hessian_multipliers!r}")
@@ -78,6 +85,7 @@ class IDDPOptions:
             check.boolean(f"solver.{key}", getattr(self, key))
         for key in ("tol_primal", "tol_dual", "mu_init", "eta0", "omega0", "rho_init", "rho_min"):
             check.real(f"solver.{key}", getattr(self, key), gt=0)
+        check.real("solver.mu_dynamics_factor", self.mu_dynamics_factor, gt=0)
         check.real("solver.mu_factor", self.mu_factor, ge=1)  # 1 = fixed penalty weight
         check.real("solver.mu_max", self.mu_max, ge=self.mu_init)
         check.real("solver.rho_max", self.rho_max, ge=max(self.rho_init, self.rho_min))
@@ -283,11 +291,15 @@ class ReferenceBackend:
     def set_direction(self, xs, dxs, us, dus) -> None:
         self._dir = (xs, dxs, us, dus)
 
+    row_scale = (1.0, 0)  #: (s, n_dynamics): the solve loop's scaling of the dynamics rows
+
     def trial(self, alpha: float):
         """Stage values at ``(xs ⊕ αδx, us + αδu)``."""
         xs, dxs, us, dus = self._dir
         self._trial = (self.ocp.space.integrate(xs, alpha * dxs), us + alpha * dus)
-        return self.ocp.values(*self._trial)
+        v = self.ocp.values(*self._trial)
+        _scale_rows(*self.row_scale, v.c)
+        return v
 
     def accepted(self):
         """``(xs, us, x̄₀ ⊖ x₀)`` at the last trial."""
@@ -334,7 +346,9 @@ class CompiledBackend(ReferenceBackend):
         self._trials.set_direction(xs, dxs, us, dus)
 
     def trial(self, alpha: float):
-        return self._trials(alpha)
+        v = self._trials(alpha)
+        _scale_rows(*self.row_scale, v.c)
+        return v
 
     def accepted(self):
         return self._trials.point()
@@ -385,16 +399,29 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     clock = _PhaseClock()
     status, message, K_last = "max_iter", "", None
     dx0 = ocp.space.difference(xs[0], ocp.x0)
+    nd = ocp.n_dynamics
+    # μ_dyn = mu_dynamics_factor·μ on the dynamics rows: the same as scaling those rows by
+    # s = √factor (and their multipliers by 1/s) in eq. (16)-(17); every quantity below is scaled
+    s_dyn = math.sqrt(opt.mu_dynamics_factor)
+    nonlinear = NonlinearRollout(ocp, s_dyn) if opt.rollout == "nonlinear" else None
+    be.row_scale = (s_dyn, nd)
     for it in range(opt.max_iter + 1):
         if opt.hessian_multipliers == "estimate":
             v = ocp.values(xs, us)
+            _scale_rows(s_dyn, nd, v.c)
             lh, lhT = lam_k + bcl.mu * v.c, lamT_k + bcl.mu * v.cT
         else:
             lh, lhT = lams, lamT
+        if s_dyn != 1.0:  # λ·F'' needs the multipliers of the unscaled rows
+            lh = lh.copy()
+            lh[:, :nd] *= s_dyn
         t0 = clock.tic()
         d = be.derivatives(xs, us, lh, lhT)
+        _scale_rows(s_dyn, nd, d.c, d.Cx, d.Cu, d.Cy)
         clock.toc("derivatives", t0)
         primal, dual = be.kkt_residuals(d, dx0, lams, lamT)
+        if s_dyn != 1.0:  # the stopping test reads ‖c‖∞ of the task's rows, not of the scaled ones
+            primal = max(float(np.max(np.abs(d.c[:, :nd]))) / s_dyn, _inf(d.c[:, nd:], d.cT, dx0))
         if not (math.isfinite(primal) and math.isfinite(dual)):
             status, message = "diverged", f"non-finite residuals at iteration {it}"
             break
@@ -426,7 +453,16 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             duals = (lams, lamT, dlams, dlamT) if pd else None
             slope = be.slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, duals)
             t0 = clock.tic()
-            alpha = _armijo(be, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
+            if nonlinear is None:
+                be.set_direction(xs, dxs, us, dus)
+                alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
+            else:
+                nonlinear.set_policy(xs, us, dxs, bp, dx0)
+                tdx, tdu = nonlinear.tangent(d, bp, dx0)
+                slope_nl = be.slope(d, tdx, tdu, lam_k, lamT_k, bcl.mu, duals)
+                alpha = None
+                if slope_nl < 0:
+                    alpha = _armijo(be, nonlinear, duals, v0, slope_nl, lam_k, lamT_k, bcl.mu, opt)
             clock.toc("line_search", t0)
             if alpha is not None:
                 break
@@ -434,9 +470,23 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         if alpha is None:
             status, message = "diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {it}"
             break
-        xs, us, dx0 = be.accepted()  # the accepted trial point: (xs ⊕ αδx, us + αδu)
-        lams = lams + alpha * dlams
-        lamT = lamT + alpha * dlamT
+        if nonlinear is None:
+            xs, us, dx0 = be.accepted()  # the accepted trial point: (xs ⊕ αδx, us + αδu)
+            lams = lams + alpha * dlams
+            lamT = lamT + alpha * dlamT
+        else:
+            xs, us, dx0, dxs_nl = nonlinear.accepted()
+            # multipliers along the same feedback policy: δλ = αξ + Ξδx (eq. 11) at the rolled-out δx
+            lams = lams + alpha * bp.xi + np.einsum("tcx,tx->tc", bp.Xi, dxs_nl[:-1])
+            lamT = lamT + alpha * bp.xiT + bp.XiT @ dxs_nl[-1]
+            # the rollout keeps F = 0: the costates are not anchored to a proximal centre
+            lam_k[:, :nd] = lams[:, :nd]
+        if opt.multiplier_update == "primal":
+            # first-order estimate λ = λᵏ + μc at the new point (the inner AL minimizer's multiplier)
+            v = (be if nonlinear is None else nonlinear).last_values
+            first = 0 if nonlinear is None else nd  # the costates of a feasible rollout keep their Newton step
+            lams[:, first:] = lam_k[:, first:] + bcl.mu * v.c[:, first:]
+            lamT = lamT_k + bcl.mu * v.cT
         K_last = bp.K
         entry = dict(iter=it, primal_residual=primal, dual_residual=dual, prox_residual=prox, mu=bcl.mu, rho=rho,
                      alpha=alpha, merit=v0, cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
@@ -450,6 +500,9 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     final = dict(iter=len(trace), primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho,
                  alpha=float("nan"), merit=float("nan"), cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
     trace.append(final)
+    if s_dyn != 1.0:
+        lams = lams.copy()
+        lams[:, :nd] *= s_dyn  # λ of the task rows = s·λ of the scaled rows
     return Result(status=status, xs=xs, us=us, iterations=len(trace) - 1, trace=trace, lams=lams, lamT=lamT,
                   timings=clock.totals, K=K_last, message=message, solver="iddp")
 
@@ -467,19 +520,82 @@ class _PhaseClock:
         self.totals[phase] = self.totals.get(phase, 0.0) + time.perf_counter() - t0
 
 
-def _armijo(be, xs, us, dxs, dus, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
-    """Backtracking on the merit (eq. 23): the accepted α (its point is ``be.accepted()``),
-    or None when no step in [alpha_min, 1] decreases it enough."""
-    be.set_direction(xs, dxs, us, dus)
+def _armijo(be, trials, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
+    """Backtracking on the merit (eq. 23): the accepted α (its point is ``trials.accepted()``),
+    or None when no step in [alpha_min, 1] decreases it enough. ``trials.trial(α)`` gives the
+    stage values at step α (None when that trial point cannot be computed)."""
     alpha = 1.0
     slack = 1e-13 * max(1.0, abs(v0))  # round-off floor: near the solution the merit is flat
     bound = opt.armijo_c1 * min(slope, 0.0)
     while alpha >= opt.alpha_min:
-        val = be.merit(be.trial(alpha), lam_k, lamT_k, mu, duals, alpha)
-        if math.isfinite(val) and val <= v0 + alpha * bound + slack:
-            return alpha
+        v = trials.trial(alpha)
+        if v is not None:
+            val = be.merit(v, lam_k, lamT_k, mu, duals, alpha)
+            if math.isfinite(val) and val <= v0 + alpha * bound + slack:
+                trials.last_values = v
+                return alpha
         alpha *= opt.ls_beta
     return None
+
+
+def _scale_rows(s: float, nd: int, *arrays: np.ndarray) -> None:
+    """Multiply the dynamics rows ``[:, :nd]`` of per-stage constraint arrays by ``s`` (in place)."""
+    if s != 1.0:
+        for a in arrays:
+            a[:, :nd] *= s
+
+
+class NonlinearRollout:
+    """Trial points along the feedback policy of the backward pass with the dynamics solved:
+    ``u_t = ū_t + αk_t + K_t δx_t``, ``x_{t+1}`` from ``F(x_t, u_t, x_{t+1}) = 0`` (Newton, warm
+    started at the linear prediction ``x̄_{t+1} ⊕ (αa_t + A_t δx_t)``), ``δx_t = x_t ⊖ x̄_t``.
+
+    Every trial point is dynamically feasible, so the merit only weighs the cost and the
+    path constraints; the backward pass (eq. 17) is unchanged. A stage whose Newton solve
+    fails makes that trial fail (the line search backtracks)."""
+
+    def __init__(self, ocp: OCP, row_scale: float = 1.0):
+        from problems.dynamics_solve import StageDynamicsSolver
+
+        self.ocp, self.dyn, self.row_scale = ocp, StageDynamicsSolver(ocp), row_scale
+
+    def set_policy(self, xs, us, dxs, bp: BackwardPassResult, dx0) -> None:
+        self._base = (xs, us, dxs, bp, dx0)
+
+    def tangent(self, d: StageDerivatives, bp: BackwardPassResult, dx0):
+        """Derivative of the rolled-out path at α = 0: the policy through the linearized dynamics,
+        ``F_x δx_t + F_u δu_t + F_y δx_{t+1} = 0``, ``δu_t = k_t + K_t δx_t``."""
+        nd, N = self.ocp.n_dynamics, self.ocp.N
+        dxs, dus = np.empty((N + 1, d.Cx.shape[2])), np.empty((N, d.Cu.shape[2]))
+        dxs[0] = dx0
+        for t in range(N):
+            dus[t] = bp.k[t] + bp.K[t] @ dxs[t]
+            rhs = d.Cx[t, :nd] @ dxs[t] + d.Cu[t, :nd] @ dus[t]
+            dxs[t + 1] = -np.linalg.solve(d.Cy[t, :nd], rhs)
+        return dxs, dus
+
+    def trial(self, alpha: float):
+        xs, us, dxs, bp, dx0 = self._base
+        sp, N = self.ocp.space, self.ocp.N
+        xt, ut, dxt = np.empty_like(xs), np.empty_like(us), np.empty_like(dxs)
+        dxt[0] = alpha * dx0
+        xt[0] = sp.integrate(xs[0], dxt[0])
+        for t in range(N):
+            ut[t] = us[t] + alpha * bp.k[t] + bp.K[t] @ dxt[t]
+            guess = sp.integrate(xs[t + 1], alpha * bp.a[t] + bp.A[t] @ dxt[t])
+            y, ok, _ = self.dyn.solve(xt[t], ut[t], guess, t)
+            if not ok:
+                return None
+            xt[t + 1] = y
+            dxt[t + 1] = sp.difference(xs[t + 1], y)
+        self._point = (xt, ut, sp.difference(xt[0], self.ocp.x0), dxt)
+        v = self.ocp.values(xt, ut)
+        _scale_rows(self.row_scale, self.ocp.n_dynamics, v.c)
+        return v
+
+    def accepted(self):
+        """``(xs, us, x̄₀ ⊖ x₀, δxs)`` at the last trial."""
+        return self._point
 
 
 class IDDP(Solver):

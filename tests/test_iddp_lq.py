@@ -12,11 +12,19 @@ def _zero_guess(ocp):
     return xs, np.zeros((ocp.N, ocp.nu))
 
 
+#: the paper's algorithm, and the feasible-rollout variant (solvers/iddp.py): both must reach the same KKT point
+VARIANTS = {
+    "paper": {},
+    "feasible": {"rollout": "nonlinear", "multiplier_update": "primal", "mu_dynamics_factor": 1e4},
+}
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_iddp_reaches_the_kkt_solution(seed):
+def test_iddp_reaches_the_kkt_solution(seed, variant):
     data = random_lq(seed=seed)
     ocp = lq_ocp(data)
-    res = iddp.solve(ocp, *_zero_guess(ocp), {"tol_primal": 1e-11, "tol_dual": 1e-10})
+    res = iddp.solve(ocp, *_zero_guess(ocp), {"tol_primal": 1e-11, "tol_dual": 1e-10, **VARIANTS[variant]})
     xs, us, lam_dyn, lam_path, lamT = solve_lq_kkt(data)
     assert res.status == "converged"
     assert res.iterations <= 15
