@@ -5,6 +5,7 @@ defaults:
   - integrator: euler
   - solver: iddp
   - method: null    # optional: a (solver, integrator) pair from configs/method/ (sets both), e.g. method=croco_rk4
+  - protocol: null  # optional: a named reading of the UR5 task (configs/protocol/: paper, regularized, workspace)
   - _self_
 
 dt: 0.05          # integration time step [s]; the problem's horizon T must be a multiple of it
