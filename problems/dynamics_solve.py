@@ -57,11 +57,15 @@ class StageDynamicsSolver:
         b.run()
         return self._F.reshape(-1), self._Jt.T
 
-    def solve(self, x, u, y0, t: int) -> tuple[np.ndarray, bool, float]:
-        """``y`` with ``F(x, u, y) = 0`` from the guess ``y0``: ``(y, converged, ‖F‖∞)``."""
+    def _shifted(self, x, u, y, t, target):
+        F, J = self.residual(x, u, y, t)
+        return (F if target is None else F - target), J
+
+    def solve(self, x, u, y0, t: int, target: np.ndarray | None = None) -> tuple[np.ndarray, bool, float]:
+        """``y`` with ``F(x, u, y) = target`` (default 0) from the guess ``y0``: ``(y, converged, ‖F − target‖∞)``."""
         s, sp = self.settings, self.space
         y = np.array(y0, float)
-        F, J = self.residual(x, u, y, t)
+        F, J = self._shifted(x, u, y, t, target)
         res = float(np.max(np.abs(F)))
         for _ in range(s.max_iter):
             if not np.isfinite(res) or res <= s.tol:
@@ -71,11 +75,14 @@ class StageDynamicsSolver:
             except np.linalg.LinAlgError:
                 dy = np.linalg.lstsq(J, -F, rcond=None)[0]
             # damped: halve the step until ‖F‖₂ decreases (a full step can leave the basin of the root)
-            n0, step = float(F @ F), 1.0
+            with np.errstate(over="ignore"):
+                n0, step = float(F @ F), 1.0
             while True:
                 yt = sp.integrate(y, step * dy)
-                F, J = self.residual(x, u, yt, t)
-                if (np.all(np.isfinite(F)) and float(F @ F) < n0) or step < 1e-3:
+                F, J = self._shifted(x, u, yt, t, target)
+                with np.errstate(over="ignore"):
+                    decreased = bool(np.all(np.isfinite(F)) and float(F @ F) < n0)
+                if decreased or step < 1e-3:
                     break
                 step *= 0.5
             y, res = yt, float(np.max(np.abs(F)))

@@ -405,6 +405,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     s_dyn = math.sqrt(opt.mu_dynamics_factor)
     nonlinear = NonlinearRollout(ocp, s_dyn) if opt.rollout == "nonlinear" else None
     be.row_scale = (s_dyn, nd)
+    linear_step = nonlinear is None
     for it in range(opt.max_iter + 1):
         if opt.hessian_multipliers == "estimate":
             v = ocp.values(xs, us)
@@ -457,12 +458,16 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 be.set_direction(xs, dxs, us, dus)
                 alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             else:
-                nonlinear.set_policy(xs, us, dxs, bp, dx0)
+                nonlinear.set_policy(xs, us, dxs, bp, dx0, d.c[:, :nd] / s_dyn)
                 tdx, tdu = nonlinear.tangent(d, bp, dx0)
                 slope_nl = be.slope(d, tdx, tdu, lam_k, lamT_k, bcl.mu, duals)
                 alpha = None
                 if slope_nl < 0:
                     alpha = _armijo(be, nonlinear, duals, v0, slope_nl, lam_k, lamT_k, bcl.mu, opt)
+                linear_step = alpha is None
+                if linear_step:  # the rolled-out path does not descend: the paper's linear step instead
+                    be.set_direction(xs, dxs, us, dus)
+                    alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             clock.toc("line_search", t0)
             if alpha is not None:
                 break
@@ -470,7 +475,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         if alpha is None:
             status, message = "diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {it}"
             break
-        if nonlinear is None:
+        if nonlinear is None or linear_step:
             xs, us, dx0 = be.accepted()  # the accepted trial point: (xs ⊕ αδx, us + αδu)
             lams = lams + alpha * dlams
             lamT = lamT + alpha * dlamT
@@ -483,8 +488,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             lam_k[:, :nd] = lams[:, :nd]
         if opt.multiplier_update == "primal":
             # first-order estimate λ = λᵏ + μc at the new point (the inner AL minimizer's multiplier)
-            v = (be if nonlinear is None else nonlinear).last_values
-            first = 0 if nonlinear is None else nd  # the costates of a feasible rollout keep their Newton step
+            v = (be if nonlinear is None or linear_step else nonlinear).last_values
+            first = 0 if nonlinear is None or linear_step else nd  # the costates of a feasible rollout keep their Newton step
             lams[:, first:] = lam_k[:, first:] + bcl.mu * v.c[:, first:]
             lamT = lamT_k + bcl.mu * v.cT
         K_last = bp.K
@@ -547,30 +552,35 @@ def _scale_rows(s: float, nd: int, *arrays: np.ndarray) -> None:
 
 class NonlinearRollout:
     """Trial points along the feedback policy of the backward pass with the dynamics solved:
-    ``u_t = ū_t + αk_t + K_t δx_t``, ``x_{t+1}`` from ``F(x_t, u_t, x_{t+1}) = 0`` (Newton, warm
-    started at the linear prediction ``x̄_{t+1} ⊕ (αa_t + A_t δx_t)``), ``δx_t = x_t ⊖ x̄_t``.
+    ``u_t = ū_t + αk_t + K_t δx_t``, ``x_{t+1}`` from ``F(x_t, u_t, x_{t+1}) = (1 − α) F̄_t``
+    (Newton, warm started at the linear prediction ``x̄_{t+1} ⊕ (αa_t + A_t δx_t)``),
+    ``δx_t = x_t ⊖ x̄_t``; ``F̄_t`` is the current iterate's dynamics residual.
 
-    Every trial point is dynamically feasible, so the merit only weighs the cost and the
-    path constraints; the backward pass (eq. 17) is unchanged. A stage whose Newton solve
-    fails makes that trial fail (the line search backtracks)."""
+    The gaps ``F̄`` close as α → 1, as in Crocoddyl's FDDP, so the path starts at the current
+    iterate even when it is not dynamically feasible (a first guess, Solo's least-squares λ)
+    and every full step is feasible; the merit then mostly weighs the cost and the path
+    constraints. The backward pass (eq. 17) is unchanged. A stage whose Newton solve fails
+    makes that trial fail (the line search backtracks)."""
 
     def __init__(self, ocp: OCP, row_scale: float = 1.0):
         from problems.dynamics_solve import StageDynamicsSolver
 
         self.ocp, self.dyn, self.row_scale = ocp, StageDynamicsSolver(ocp), row_scale
 
-    def set_policy(self, xs, us, dxs, bp: BackwardPassResult, dx0) -> None:
+    def set_policy(self, xs, us, dxs, bp: BackwardPassResult, dx0, gaps: np.ndarray) -> None:
+        """``gaps``: the dynamics residuals ``F̄_t`` of the current iterate (unscaled rows)."""
         self._base = (xs, us, dxs, bp, dx0)
+        self._gaps = gaps
 
     def tangent(self, d: StageDerivatives, bp: BackwardPassResult, dx0):
         """Derivative of the rolled-out path at α = 0: the policy through the linearized dynamics,
-        ``F_x δx_t + F_u δu_t + F_y δx_{t+1} = 0``, ``δu_t = k_t + K_t δx_t``."""
+        ``F̄_t + F_x δx_t + F_u δu_t + F_y δx_{t+1} = 0``, ``δu_t = k_t + K_t δx_t``."""
         nd, N = self.ocp.n_dynamics, self.ocp.N
         dxs, dus = np.empty((N + 1, d.Cx.shape[2])), np.empty((N, d.Cu.shape[2]))
         dxs[0] = dx0
         for t in range(N):
             dus[t] = bp.k[t] + bp.K[t] @ dxs[t]
-            rhs = d.Cx[t, :nd] @ dxs[t] + d.Cu[t, :nd] @ dus[t]
+            rhs = d.Cx[t, :nd] @ dxs[t] + d.Cu[t, :nd] @ dus[t] + d.c[t, :nd]
             dxs[t + 1] = -np.linalg.solve(d.Cy[t, :nd], rhs)
         return dxs, dus
 
@@ -583,7 +593,7 @@ class NonlinearRollout:
         for t in range(N):
             ut[t] = us[t] + alpha * bp.k[t] + bp.K[t] @ dxt[t]
             guess = sp.integrate(xs[t + 1], alpha * bp.a[t] + bp.A[t] @ dxt[t])
-            y, ok, _ = self.dyn.solve(xt[t], ut[t], guess, t)
+            y, ok, _ = self.dyn.solve(xt[t], ut[t], guess, t, (1.0 - alpha) * self._gaps[t])
             if not ok:
                 return None
             xt[t + 1] = y
