@@ -1,0 +1,123 @@
+"""Summary of the robustness experiment (`configs/experiment/robustness.yaml`).
+
+    python -m runners.robustness [records_dir] [--out paper/tables/robustness.md]
+
+One row per protocol × solver × integrator × Δt over the UR5 records found: runs,
+solved (the solver converged with every hard constraint and the dynamics met to the
+task tolerance) with a 95 % Wilson interval, median and 90th-percentile iterations of
+the solved runs, median solve time, and the failure modes by status. A record's
+protocol is read from its problem options: the protocol whose YAML
+(`configs/protocol/*.yaml`) they match, so a run made with the equivalent overrides
+counts too.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from runners import records
+
+PROTOCOL_DIR = records.ROOT / "configs" / "protocol"
+DEFAULT_RECORDS = records.ROOT / "results" / "records"
+
+
+def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion ``k/n`` (``(nan, nan)`` when ``n = 0``)."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
+def protocol_overrides(protocol_dir: Path = PROTOCOL_DIR) -> dict[str, dict]:
+    """``{name: problem options the protocol sets}`` from the protocol YAMLs."""
+    out = {}
+    for path in sorted(protocol_dir.glob("*.yaml")):
+        cfg = OmegaConf.to_container(OmegaConf.load(path))
+        out[str(cfg.get("protocol_name", path.stem))] = dict(cfg.get("problem") or {})
+    return out
+
+
+def protocol_of(problem_options: dict, protocols: dict[str, dict]) -> str | None:
+    """The most specific protocol whose every override the options match (None: no protocol matches)."""
+    best, size = None, -1
+    for name, over in protocols.items():
+        if all(_same(problem_options.get(k), v) for k, v in over.items()) and len(over) > size:
+            best, size = name, len(over)
+    return best
+
+
+def _same(a, b) -> bool:
+    if isinstance(b, (list, tuple)):
+        return isinstance(a, (list, tuple)) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(b, (int, float)) and isinstance(a, (int, float)):
+        return math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=1e-15)
+    return a == b
+
+
+def summarize(recs: list[dict], protocols: dict[str, dict]) -> list[dict]:
+    """Rows of the summary table (see the module docstring), sorted."""
+    cells: dict[tuple, list[dict]] = defaultdict(list)
+    for rec in recs:
+        cfg = rec["config"]
+        if cfg["problem"] != "ur5_waypoints":
+            continue
+        proto = protocol_of(cfg["options"]["problem"], protocols)
+        if proto is None:
+            continue
+        cells[(proto, cfg["solver"], cfg["integrator"], float(cfg["dt"]))].append(rec)
+    rows = []
+    for (proto, solver, integ, dt), rs in sorted(cells.items()):
+        solved = [r for r in rs if r["success"]]
+        its = np.array([r["iterations"] for r in solved], float)
+        times = np.array([r.get("solve_time_s") or float("nan") for r in solved], float)
+        lo, hi = wilson_interval(len(solved), len(rs))
+        fails = Counter(r["status"] if not r["success"] and r["status"] != "converged" else "constraints"
+                        for r in rs if not r["success"])
+        rows.append(dict(protocol=proto, solver=solver, integrator=integ, dt=dt, n=len(rs), solved=len(solved),
+                         lo=lo, hi=hi, median_iter=float(np.median(its)) if its.size else float("nan"),
+                         p90_iter=float(np.percentile(its, 90)) if its.size else float("nan"),
+                         median_time=float(np.nanmedian(times)) if its.size else float("nan"),
+                         failures=dict(sorted(fails.items()))))
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    head = ("| protocol | solver | integrator | Δt [ms] | solved | 95 % interval | median it. | p90 it. "
+            "| median solve [s] | failures |\n|---|---|---|---|---|---|---|---|---|---|\n")
+    lines = []
+    for r in rows:
+        fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items()) or "—"
+        lines.append(f"| {r['protocol']} | {r['solver']} | {r['integrator']} | {1000 * r['dt']:g} | "
+                     f"{r['solved']}/{r['n']} | [{r['lo']:.2f}, {r['hi']:.2f}] | {r['median_iter']:.0f} | "
+                     f"{r['p90_iter']:.0f} | {r['median_time']:.3f} | {fails} |")
+    return head + "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m runners.robustness", description=__doc__.split("\n\n")[0])
+    ap.add_argument("records_dir", nargs="?", default=str(DEFAULT_RECORDS))
+    ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
+    args = ap.parse_args(argv)
+    if not Path(args.records_dir).is_dir():
+        print(f"records_dir {args.records_dir!r} is not a directory", file=sys.stderr)
+        return 2
+    recs = [records.read_record(p) for p in sorted(Path(args.records_dir).glob("*.json"))]
+    text = markdown(summarize(recs, protocol_overrides()))
+    print(text, end="")
+    if args.out:
+        records._atomic_write(Path(args.out), lambda f: f.write(text.encode()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
