@@ -66,8 +66,13 @@ def _same(a, b) -> bool:
 
 def summarize(recs: list[dict], protocols: dict[str, dict]) -> list[dict]:
     """Rows of the summary table (see the module docstring), sorted."""
-    cells: dict[tuple, list[dict]] = defaultdict(list)
+    latest: dict[str, dict] = {}  # one record per configuration: the newest (the key also hashes the code version)
     for rec in recs:
+        ck = records.canonical_json(rec["config"])
+        if ck not in latest or rec.get("provenance", {}).get("date", "") >= latest[ck].get("provenance", {}).get("date", ""):
+            latest[ck] = rec
+    cells: dict[tuple, list[dict]] = defaultdict(list)
+    for rec in latest.values():
         cfg = rec["config"]
         if cfg["problem"] != "ur5_waypoints":
             continue

@@ -87,7 +87,7 @@ class IDDPOptions:
             check.real(f"solver.{key}", getattr(self, key), gt=0)
         check.real("solver.mu_dynamics_factor", self.mu_dynamics_factor, gt=0)
         check.real("solver.mu_factor", self.mu_factor, ge=1)  # 1 = fixed penalty weight
-        check.real("solver.mu_max", self.mu_max, ge=self.mu_init)
+        check.real("solver.mu_max", self.mu_max, ge=self.mu_init * max(1.0, self.mu_dynamics_factor))
         check.real("solver.rho_max", self.rho_max, ge=max(self.rho_init, self.rho_min))
         # ρ must grow when the inertia is wrong, or the inertia loop never ends
         check.real("solver.rho_increase", self.rho_increase, gt=1)
@@ -391,7 +391,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     lams, lamT = np.zeros((N, nc)), np.zeros(nT)
     lam_k, lamT_k = lams.copy(), lamT.copy()
     bcl_kw = dict(eta0=opt.eta0, omega0=opt.omega0, alpha=opt.bcl_alpha, beta=opt.bcl_beta,
-                  mu_factor=opt.mu_factor, mu_max=opt.mu_max, tol_primal=opt.tol_primal, tol_dual=opt.tol_dual)
+                  mu_factor=opt.mu_factor, mu_max=opt.mu_max / opt.mu_dynamics_factor, tol_primal=opt.tol_primal,
+                  tol_dual=opt.tol_dual)  # μ_dyn = factor·μ stays ≤ mu_max: the KKT systems stay as well scaled as the paper's
     bcl = bcl_initial(opt.mu_init, opt.eta0, opt.omega0, opt.bcl_alpha, opt.tol_primal, opt.tol_dual)
     rho = opt.rho_init
     pd = opt.merit == "pdal"
@@ -461,9 +462,9 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 nonlinear.set_policy(xs, us, dxs, bp, dx0, d.c[:, :nd] / s_dyn)
                 tdx, tdu = nonlinear.tangent(d, bp, dx0)
                 slope_nl = be.slope(d, tdx, tdu, lam_k, lamT_k, bcl.mu, duals)
-                alpha = None
-                if slope_nl < 0:
-                    alpha = _armijo(be, nonlinear, duals, v0, slope_nl, lam_k, lamT_k, bcl.mu, opt)
+                # a non-negative slope is tried too: near the solution it is round-off, and the
+                # merit's round-off slack then accepts the full step
+                alpha = _armijo(be, nonlinear, duals, v0, slope_nl, lam_k, lamT_k, bcl.mu, opt)
                 linear_step = alpha is None
                 if linear_step:  # the rolled-out path does not descend: the paper's linear step instead
                     be.set_direction(xs, dxs, us, dus)

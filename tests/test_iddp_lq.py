@@ -13,9 +13,17 @@ def _zero_guess(ocp):
 
 
 #: the paper's algorithm, and the feasible-rollout variant (solvers/iddp.py): both must reach the same KKT point
+#: ε*: the feasible variant scales the dynamics rows by √factor = 100, which raises the round-off floor of
+#: ‖∇L‖∞ by about that factor (measured ~1e-10 on seed 2, at the paper variant's 1e-10 tolerance, and
+#: BLAS-kernel dependent); 1e-8 keeps a 100x margin above it. The solution checks below stay at 1e-8:
+#: the KKT point's error is ε*/σ_min of the reduced Hessian (σ_min ≳ 1 for these problems).
+#: Iterations: an LQ problem is solved by one exact step per inner problem, so the count is that of the BCL
+#: outer updates; the feasible variant's primal multiplier estimate makes η_k decide more of them (measured
+#: 9-18 across BLAS kernels), hence a looser cap than the paper variant's.
 VARIANTS = {
-    "paper": {},
-    "feasible": {"rollout": "nonlinear", "multiplier_update": "primal", "mu_dynamics_factor": 1e4},
+    "paper": ({"tol_dual": 1e-10}, 15),
+    "feasible": ({"rollout": "nonlinear", "multiplier_update": "primal", "mu_dynamics_factor": 1e4,
+                  "tol_dual": 1e-8}, 30),
 }
 
 
@@ -24,10 +32,10 @@ VARIANTS = {
 def test_iddp_reaches_the_kkt_solution(seed, variant):
     data = random_lq(seed=seed)
     ocp = lq_ocp(data)
-    res = iddp.solve(ocp, *_zero_guess(ocp), {"tol_primal": 1e-11, "tol_dual": 1e-10, **VARIANTS[variant]})
+    res = iddp.solve(ocp, *_zero_guess(ocp), {"tol_primal": 1e-11, **VARIANTS[variant][0]})
     xs, us, lam_dyn, lam_path, lamT = solve_lq_kkt(data)
     assert res.status == "converged"
-    assert res.iterations <= 15
+    assert res.iterations <= VARIANTS[variant][1]
     np.testing.assert_allclose(res.xs, xs, atol=1e-8)
     np.testing.assert_allclose(res.us, us, atol=1e-8)
     nx = data.A.shape[0]
