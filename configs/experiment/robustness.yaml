@@ -4,6 +4,7 @@
 #   python -m runners.solve -m +experiment=robustness                      # seeds 0-9: 2 x 4 x 2 x 2 x 10 = 320 runs
 #   python -m runners.solve -m +experiment=robustness seed='range(100,200)'  # the held-out seed set
 #   python -m runners.solve -m +experiment=robustness hydra/launcher=slurm   # on a cluster
+#   python -m runners.solve -m +experiment=robustness method=iddp_feasible_euler protocol=paper   # one row
 # References on the same protocols: python -m runners.solve -m +experiment=peers protocol=paper,workspace
 defaults:
   - override /problem: ur5_waypoints
@@ -15,7 +16,6 @@ hydra:
   sweeper:
     params:
       protocol: paper,workspace
-      solver: iddp_paper,iddp_feasible
-      integrator: euler,variational
+      method: iddp_paper_euler,iddp_paper_variational,iddp_feasible_euler,iddp_feasible_variational
       dt: 0.01,0.02,0.05,0.1
       seed: range(10)
