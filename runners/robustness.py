@@ -64,10 +64,12 @@ def _same(a, b) -> bool:
     return a == b
 
 
-def summarize(recs: list[dict], protocols: dict[str, dict]) -> list[dict]:
-    """Rows of the summary table (see the module docstring), sorted."""
+def summarize(recs: list[dict], protocols: dict[str, dict], seeds: range | None = None) -> list[dict]:
+    """Rows of the summary table (see the module docstring), sorted; ``seeds``: only these instances."""
     latest: dict[str, dict] = {}  # one record per configuration: the newest (the key also hashes the code version)
     for rec in recs:
+        if seeds is not None and rec["config"]["seed"] not in seeds:
+            continue
         ck = records.canonical_json(rec["config"])
         if ck not in latest or rec.get("provenance", {}).get("date", "") >= latest[ck].get("provenance", {}).get("date", ""):
             latest[ck] = rec
@@ -112,12 +114,22 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m runners.robustness", description=__doc__.split("\n\n")[0])
     ap.add_argument("records_dir", nargs="?", default=str(DEFAULT_RECORDS))
     ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
+    ap.add_argument("--seeds", default=None, metavar="START:STOP",
+                    help="only the instances with START <= seed < STOP (e.g. 0:10, the paper's seeds; 100:200)")
     args = ap.parse_args(argv)
     if not Path(args.records_dir).is_dir():
         print(f"records_dir {args.records_dir!r} is not a directory", file=sys.stderr)
         return 2
     recs = [records.read_record(p) for p in sorted(Path(args.records_dir).glob("*.json"))]
-    text = markdown(summarize(recs, protocol_overrides()))
+    seeds = None
+    if args.seeds:
+        try:
+            start, stop = (int(v) for v in args.seeds.split(":"))
+        except ValueError:
+            print(f"--seeds must be START:STOP with integers, got {args.seeds!r}", file=sys.stderr)
+            return 2
+        seeds = range(start, stop)
+    text = markdown(summarize(recs, protocol_overrides(), seeds))
     print(text, end="")
     if args.out:
         records._atomic_write(Path(args.out), lambda f: f.write(text.encode()))
