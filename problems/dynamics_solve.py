@@ -27,8 +27,9 @@ class StageDynamicsSolver:
     """Newton's method on ``F(x, u, y; p_t) = 0`` in tangent coordinates, ``y ← y ⊕ δy``.
 
     One compiled (when the OCP is) call per Newton iteration returns ``F`` and ``F_y``.
-    The step solves ``F_y δy = −F`` in least squares, so the rank-deficient contact
-    rows of an over-constrained robot (Solo-8) still give the minimum-norm step.
+    The step solves ``F_y δy = −F`` (least squares when ``F_y`` is singular), damped until
+    ‖F‖₂ decreases. Where ``F = 0`` has no exact solution (Solo-8's over-determined contact
+    rows) it stalls and reports failure.
     """
 
     def __init__(self, ocp: OCP, settings: NewtonSettings | None = None):

@@ -406,7 +406,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     s_dyn = math.sqrt(opt.mu_dynamics_factor)
     nonlinear = NonlinearRollout(ocp, s_dyn) if opt.rollout == "nonlinear" else None
     be.row_scale = (s_dyn, nd)
-    linear_step = nonlinear is None
+    linear_step = nonlinear is None  # True on every iteration of the paper's rollout
     for it in range(opt.max_iter + 1):
         if opt.hessian_multipliers == "estimate":
             v = ocp.values(xs, us)
@@ -476,7 +476,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         if alpha is None:
             status, message = "diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {it}"
             break
-        if nonlinear is None or linear_step:
+        if linear_step:
             xs, us, dx0 = be.accepted()  # the accepted trial point: (xs ⊕ αδx, us + αδu)
             lams = lams + alpha * dlams
             lamT = lamT + alpha * dlamT
@@ -489,8 +489,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             lam_k[:, :nd] = lams[:, :nd]
         if opt.multiplier_update == "primal":
             # first-order estimate λ = λᵏ + μc at the new point (the inner AL minimizer's multiplier)
-            v = (be if nonlinear is None or linear_step else nonlinear).last_values
-            first = 0 if nonlinear is None or linear_step else nd  # the costates of a feasible rollout keep their Newton step
+            v = (be if linear_step else nonlinear).last_values
+            first = 0 if linear_step else nd  # the costates of a feasible rollout keep their Newton step
             lams[:, first:] = lam_k[:, first:] + bcl.mu * v.c[:, first:]
             lamT = lamT_k + bcl.mu * v.cT
         K_last = bp.K
