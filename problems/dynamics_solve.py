@@ -9,82 +9,77 @@ an implicit one (variational, contact) in a few.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import casadi as ca
 import numpy as np
 
 from problems.ocp import OCP, BufferedFunction
 
 
-@dataclass
-class NewtonSettings:
-    tol: float = 1e-11  #: stop when ‖F‖∞ ≤ tol
-    max_iter: int = 20  #: Newton iterations per stage
+class PolicyRollout:
+    """All stages of a feedback-policy rollout through ``F = target`` in one (compiled) call.
 
+    For ``t = 0 … N−1``::
 
-class StageDynamicsSolver:
-    """Newton's method on ``F(x, u, y; p_t) = 0`` in tangent coordinates, ``y ← y ⊕ δy``.
+        u_t     = ū_t + α k_t + K_t δx_t
+        x_{t+1} : F(x_t, u_t, x_{t+1}; p_t) = (1 − α) F̄_t     (Newton from x̄_{t+1} ⊕ (α a_t + A_t δx_t))
+        δx_{t+1} = x_{t+1} ⊖ x̄_{t+1}
 
-    One compiled (when the OCP is) call per Newton iteration returns ``F`` and ``F_y``.
-    The step solves ``F_y δy = −F`` (least squares when ``F_y`` is singular), damped until
-    ‖F‖₂ decreases. Where ``F = 0`` has no exact solution (Solo-8's over-determined contact
-    rows) it stalls and reports failure.
+    The Newton iterations are a fixed number of full steps (no damping, no early exit: a
+    compiled graph has no data-dependent loop); the caller reads the final ``‖F − target‖₂``
+    of every stage and rejects the rollout when one exceeds its tolerance, exactly where
+    a per-stage damped Newton would report a failed stage. When ``F_y`` does not depend on ``y``
+    (``F = φ(x, u) − y``: an explicit scheme on a vector space) one step is exact and is the
+    only one taken.
     """
 
-    def __init__(self, ocp: OCP, settings: NewtonSettings | None = None):
-        self.ocp, self.settings = ocp, settings or NewtonSettings()
-        sp, nd = ocp.space, ocp.n_dynamics
+    def __init__(self, ocp: OCP, newton_steps: int = 6):
+        sp, nd, nu, N = ocp.space, ocp.n_dynamics, ocp.nu, ocp.N
         if nd != sp.ndx:
             raise ValueError(f"the dynamics rows ({nd}) are not square in the next state (ndx = {sp.ndx})")
-        x, y, u = ca.SX.sym("x", sp.nx), ca.SX.sym("y", sp.nx), ca.SX.sym("u", ocp.nu)
-        p, dy = ca.SX.sym("p", ocp.stage_params.shape[1]), ca.SX.sym("dy", sp.ndx)
-        F = ocp.stage_constraint(x, u, sp.integrate_sym(y, dy), p)[:nd]
-        Fy = ca.jacobian(F, dy)
-        outs = ca.substitute([F, Fy], [dy], [ca.DM.zeros(sp.ndx)])
-        fn = ca.Function("dynamics_newton", [x, u, y, p], [ca.densify(outs[0]), ca.densify(outs[1])])
-        self.fn = ocp.maybe_compiled(fn)
+        if not (isinstance(newton_steps, int) and newton_steps >= 1):
+            raise ValueError(f"newton_steps must be an integer >= 1, got {newton_steps!r}")
+        ndx, nx, n_p = sp.ndx, sp.nx, ocp.stage_params.shape[1]
+        # one Newton step on F(x, u, y) − target in tangent coordinates at y
+        x, y, u = ca.SX.sym("x", nx), ca.SX.sym("y", nx), ca.SX.sym("u", nu)
+        p, tgt, dy = ca.SX.sym("p", n_p), ca.SX.sym("target", nd), ca.SX.sym("dy", ndx)
+        F = ocp.stage_constraint(x, u, sp.integrate_sym(y, dy), p)[:nd] - tgt
+        F0, Fy0 = ca.substitute([F, ca.jacobian(F, dy)], [dy], [ca.DM.zeros(ndx)])
+        newton = ca.Function("dynamics_newton", [x, u, y, p, tgt], [F0, ca.densify(Fy0)])
+        if not ca.depends_on(ca.densify(Fy0), y):
+            newton_steps = 1  # F affine in y (an explicit scheme on a vector space): one step is exact
+        integrate = ca.Function("integrate", [x, dy], [sp.integrate_sym(x, dy)])
+        difference = ca.Function("difference", [x, y], [sp.difference_sym(x, y)])
+        # one stage of the rollout, then N of them chained (the first two inputs carried over)
+        X, DX = ca.MX.sym("x", nx), ca.MX.sym("dx", ndx)
+        alpha, ub, k = ca.MX.sym("alpha"), ca.MX.sym("ubar", nu), ca.MX.sym("k", nu)
+        K, a, A = ca.MX.sym("K", nu * ndx), ca.MX.sym("a", ndx), ca.MX.sym("A", ndx * ndx)
+        xb, gap, P = ca.MX.sym("xbar_next", nx), ca.MX.sym("gap", nd), ca.MX.sym("p", n_p)
+        # K_t, A_t arrive row-major (C order): column-major reshape then transpose
+        U = ub + alpha * k + ca.mtimes(ca.reshape(K, ndx, nu).T, DX)
+        Y = integrate(xb, alpha * a + ca.mtimes(ca.reshape(A, ndx, ndx).T, DX))
+        target = (1 - alpha) * gap
+        for _ in range(newton_steps):
+            Fk, Jk = newton(X, U, Y, P, target)
+            Y = integrate(Y, ca.solve(Jk, -Fk, "qr"))  # dense QR: F_y is square and, off singular points, invertible
+        Fk, _ = newton(X, U, Y, P, target)
+        # ‖F‖₂ (≥ ‖F‖∞), not ‖F‖∞: CasADi's ∞-norm is an fmax reduction, which drops NaN
+        stage = ca.Function("policy_rollout_stage", [X, DX, alpha, ub, k, K, a, A, xb, gap, P],
+                            [Y, difference(xb, Y), U, ca.norm_2(Fk)])
+        self.fn = ocp.maybe_compiled(stage.mapaccum("policy_rollout", N, 2))
         self.buf = BufferedFunction(self.fn, None, persistent=True)
-        self._F, self._Jt = self.buf.outs  # F as (1, nd); F_y column-major, i.e. its transpose (ndx, nd)
-        self.space = sp
+        self.N, self.newton_steps = N, newton_steps
+        self._alpha = np.empty(N)
 
-    def residual(self, x, u, y, t: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(F, F_y)`` at stage ``t`` (views of persistent buffers)."""
-        b = self.buf
-        b.set_input(0, x)
-        b.set_input(1, u)
-        b.set_input(2, y)
-        b.set_input(3, self.ocp.stage_params[t])
-        b.run()
-        return self._F.reshape(-1), self._Jt.T
-
-    def _shifted(self, x, u, y, t, target):
-        F, J = self.residual(x, u, y, t)
-        return (F if target is None else F - target), J
-
-    def solve(self, x, u, y0, t: int, target: np.ndarray | None = None) -> tuple[np.ndarray, bool, float]:
-        """``y`` with ``F(x, u, y) = target`` (default 0) from the guess ``y0``: ``(y, converged, ‖F − target‖∞)``."""
-        s, sp = self.settings, self.space
-        y = np.array(y0, float)
-        F, J = self._shifted(x, u, y, t, target)
-        res = float(np.max(np.abs(F)))
-        for _ in range(s.max_iter):
-            if not np.isfinite(res) or res <= s.tol:
-                break
-            try:
-                dy = np.linalg.solve(J, -F)
-            except np.linalg.LinAlgError:
-                dy = np.linalg.lstsq(J, -F, rcond=None)[0]
-            # damped: halve the step until ‖F‖₂ decreases (a full step can leave the basin of the root)
-            with np.errstate(over="ignore"):
-                n0, step = float(F @ F), 1.0
-            while True:
-                yt = sp.integrate(y, step * dy)
-                F, J = self._shifted(x, u, yt, t, target)
-                with np.errstate(over="ignore"):
-                    decreased = bool(np.all(np.isfinite(F)) and float(F @ F) < n0)
-                if decreased or step < 1e-3:
-                    break
-                step *= 0.5
-            y, res = yt, float(np.max(np.abs(F)))
-        return y, bool(res <= s.tol), res
+    def __call__(self, x0, dx0, alpha: float, us, k, K, a, A, xs_next, gaps, params):
+        """``(x_1..x_N, δx_1..δx_N, u_0..u_{N−1}, ‖F − target‖₂ per stage)``, stage-major views
+        of persistent buffers (overwritten by the next call). A failed evaluation reports an
+        infinite residual on every stage."""
+        b, N = self.buf, self.N
+        self._alpha[:] = alpha
+        for i, v in enumerate((x0, dx0, self._alpha, us, k, K.reshape(N, -1), a, A.reshape(N, -1), xs_next,
+                               gaps, params)):
+            b.set_input(i, v)
+        ys, dys, uu, res = b.run()
+        if b.buf.ret() != 0:  # the evaluation stopped (a singular F_y in the QR solve): every stage failed
+            res[:] = np.inf
+        return ys, dys, uu, res.reshape(-1)

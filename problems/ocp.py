@@ -125,6 +125,14 @@ class OCP:
         """``fn`` compiled to C (cached on disk) when this OCP is compiled, else ``fn`` itself."""
         return _maybe_compiled(self, fn)
 
+    def policy_rollout(self) -> "PolicyRollout":
+        """The (compiled) all-stage Newton rollout along a feedback policy (problems/dynamics_solve.py)."""
+        from problems.dynamics_solve import PolicyRollout
+
+        if "policy_rollout" not in self._fused:
+            self._fused["policy_rollout"] = PolicyRollout(self)
+        return self._fused["policy_rollout"]
+
     def trial_evaluator(self) -> "TrialEvaluator":
         """Persistent one-call evaluator of a line-search trial point (problems/fused.py)."""
         from problems.fused import TrialEvaluator

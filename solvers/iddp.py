@@ -375,6 +375,8 @@ def warm_up(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions) -> None:
     be.trial(1.0)
     if opt.hessian_multipliers == "estimate":
         ocp.values(xs, us)
+    if opt.rollout == "nonlinear":
+        ocp.policy_rollout()
 
 
 def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dict | None = None,
@@ -563,15 +565,14 @@ class NonlinearRollout:
     constraints. The backward pass (eq. 17) is unchanged. A stage whose Newton solve fails
     makes that trial fail (the line search backtracks)."""
 
-    def __init__(self, ocp: OCP, row_scale: float = 1.0):
-        from problems.dynamics_solve import StageDynamicsSolver
-
-        self.ocp, self.dyn, self.row_scale = ocp, StageDynamicsSolver(ocp), row_scale
+    def __init__(self, ocp: OCP, row_scale: float = 1.0, tol: float = 1e-11):
+        self.ocp, self.row_scale, self.tol = ocp, row_scale, tol
+        self.roll = ocp.policy_rollout()
 
     def set_policy(self, xs, us, dxs, bp: BackwardPassResult, dx0, gaps: np.ndarray) -> None:
         """``gaps``: the dynamics residuals ``F̄_t`` of the current iterate (unscaled rows)."""
         self._base = (xs, us, dxs, bp, dx0)
-        self._gaps = gaps
+        self._gaps = np.ascontiguousarray(gaps)
 
     def tangent(self, d: StageDerivatives, bp: BackwardPassResult, dx0):
         """Derivative of the rolled-out path at α = 0: the policy through the linearized dynamics,
@@ -586,19 +587,18 @@ class NonlinearRollout:
         return dxs, dus
 
     def trial(self, alpha: float):
+        """Stage values at the rolled-out point of step α, or None when a stage's Newton solve
+        does not reach ``‖F − (1 − α)F̄‖₂ ≤ tol``."""
         xs, us, dxs, bp, dx0 = self._base
-        sp, N = self.ocp.space, self.ocp.N
-        xt, ut, dxt = np.empty_like(xs), np.empty_like(us), np.empty_like(dxs)
-        dxt[0] = alpha * dx0
-        xt[0] = sp.integrate(xs[0], dxt[0])
-        for t in range(N):
-            ut[t] = us[t] + alpha * bp.k[t] + bp.K[t] @ dxt[t]
-            guess = sp.integrate(xs[t + 1], alpha * bp.a[t] + bp.A[t] @ dxt[t])
-            y, ok, _ = self.dyn.solve(xt[t], ut[t], guess, t, (1.0 - alpha) * self._gaps[t])
-            if not ok:
-                return None
-            xt[t + 1] = y
-            dxt[t + 1] = sp.difference(xs[t + 1], y)
+        sp = self.ocp.space
+        x0 = sp.integrate(xs[0], alpha * dx0)
+        ys, dys, ut, res = self.roll(x0, alpha * dx0, alpha, us, bp.k, bp.K, bp.a, bp.A, xs[1:], self._gaps,
+                                     self.ocp.stage_params)
+        if not float(np.max(res)) <= self.tol:  # also catches NaN
+            return None
+        xt = np.concatenate([x0[None], ys])
+        dxt = np.concatenate([alpha * dx0[None], dys])
+        ut = ut.copy()
         self._point = (xt, ut, sp.difference(xt[0], self.ocp.x0), dxt)
         v = self.ocp.values(xt, ut)
         _scale_rows(self.row_scale, self.ocp.n_dynamics, v.c)

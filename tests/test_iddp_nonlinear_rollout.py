@@ -12,7 +12,6 @@ import pytest
 from integrators.euler import SemiImplicitEuler
 from integrators.variational import ConstrainedVariationalIntegrator, VariationalIntegrator
 from problems import solo12_spin, ur5_waypoints
-from problems.dynamics_solve import StageDynamicsSolver
 from problems.spec import initial_guess, transcribe
 from solvers import iddp
 
@@ -45,19 +44,53 @@ def ur5_case(request):
     return _build(request.param)
 
 
-def test_stage_solve_closes_the_dynamics(case):
+def test_policy_rollout_closes_the_dynamics(case):
+    """Every stage of the all-stage rollout satisfies F(x_t, u_t, x_{t+1}) = target_t, checked with the
+    OCP's own stage function (not the rollout's graph); u_t follows the affine policy; for an explicit
+    scheme x_{t+1} is the step map φ(x_t, u_t). Tolerances: the Newton tolerance 1e-11 on F (the
+    solve's own stopping test), and for φ the round-off of one ⊕/⊖ (1e-12 relative)."""
     name, spec, integ, dt, ocp, xs, us = case
     rng = np.random.default_rng(0)
-    dyn = StageDynamicsSolver(ocp)
-    x = ocp.space.integrate(xs[3], 0.05 * rng.standard_normal(ocp.space.ndx))
-    u = us[3] + 0.5 * rng.standard_normal(ocp.nu)
-    y, ok, res = dyn.solve(x, u, xs[4], 3)
-    assert ok and res <= dyn.settings.tol
-    F = np.asarray(ocp.stage_constraint(x, u, y, ocp.stage_params[3])).ravel()[:ocp.n_dynamics]
-    assert np.max(np.abs(F)) <= dyn.settings.tol
-    if integ.explicit:  # F = φ(x, u) ⊖ y: the solve must return the step map (to round-off of ⊖/⊕)
-        phi = np.asarray(integ.step(spec.robot, spec, dt)(x, u)).ravel()
-        np.testing.assert_allclose(y, phi, atol=1e-12 * max(1.0, np.max(np.abs(phi))))
+    sp, nd, N, nu = ocp.space, ocp.n_dynamics, ocp.N, ocp.nu
+    roll = ocp.policy_rollout()
+    k = 0.05 * rng.standard_normal((N, nu))
+    K = 0.01 * rng.standard_normal((N, nu, sp.ndx))
+    a, A = np.zeros((N, sp.ndx)), np.zeros((N, sp.ndx, sp.ndx))
+    # the guess's own dynamics residuals: at α → 0 the guess solves F = (1 − α)F̄, so the Newton solves start
+    # in their basin (Solo's least-squares guess is not dynamically feasible; UR5's rest guess is)
+    gaps = ocp.values(xs, us).c[:, :nd] + 1e-4 * rng.standard_normal((N, nd))
+    dx0 = 1e-3 * rng.standard_normal(sp.ndx)
+    # α = 1 closes the gaps (target 0); Solo's open-loop rollout of its guess leaves the Newton basin there
+    for alpha in ((0.1, 1.0) if name.startswith("ur5") else (0.1,)):
+        x0 = sp.integrate(xs[0], alpha * dx0)
+        ys, dys, uu, res = (np.array(o) for o in roll(x0, alpha * dx0, alpha, us, k, K, a, A, xs[1:], gaps,
+                                                      ocp.stage_params))
+        assert np.all(res <= 1e-11), res.max()
+        xt = np.concatenate([x0[None], ys])
+        dxt = np.concatenate([alpha * dx0[None], dys])
+        for t in range(N):
+            np.testing.assert_allclose(uu[t], us[t] + alpha * k[t] + K[t] @ dxt[t], rtol=0, atol=1e-12)
+            F = np.asarray(ocp.stage_constraint(xt[t], uu[t], xt[t + 1], ocp.stage_params[t])).ravel()[:nd]
+            assert np.max(np.abs(F - (1 - alpha) * gaps[t])) <= 1e-11
+            np.testing.assert_allclose(dxt[t + 1], sp.difference(xs[t + 1], xt[t + 1]), rtol=0, atol=1e-12)
+            if integ.explicit and alpha == 1.0:  # F = φ(x, u) ⊖ y = 0: y is the step map
+                phi = np.asarray(integ.step(spec.robot, spec, dt)(xt[t], uu[t])).ravel()
+                np.testing.assert_allclose(xt[t + 1], phi, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(phi))))
+    assert roll.newton_steps == (1 if name == "ur5_euler" else 6)  # one exact step when F is affine in y
+
+
+def test_policy_rollout_reports_a_failed_evaluation():
+    """A NaN state makes the (compiled or VM) evaluation fail or return NaN: the rollout says so with
+    an infinite or NaN residual on every stage instead of returning stale buffers as a solution."""
+    name, spec, integ, dt, ocp, xs, us = _build("ur5_variational")
+    sp, N = ocp.space, ocp.N
+    roll = ocp.policy_rollout()
+    z = np.zeros
+    bad = xs[0].copy()
+    bad[0] = np.nan
+    *_, res = roll(bad, z(sp.ndx), 1.0, us, z((N, ocp.nu)), z((N, ocp.nu, sp.ndx)), z((N, sp.ndx)),
+                   z((N, sp.ndx, sp.ndx)), xs[1:], z((N, ocp.n_dynamics)), ocp.stage_params)
+    assert not np.any(np.asarray(res) <= 1e-11)
 
 
 def test_rollout_tangent_is_the_derivative_of_the_rolled_out_path(ur5_case):
