@@ -9,8 +9,13 @@ costs — whatever the solver used internally) and measures on ``(xs, us)``:
 * ``max_constraint_violation``: the largest of those (0 when there are none);
 * ``max_dynamics_defect``: ``max |F(x_k, u_k, x_{k+1})|`` over the dynamics rows;
 * ``initial_state_defect``: ``|x_0 ⊖ x̄_0|∞`` (a trajectory must start at the initial state);
+* ``power_residual``: ``Σ_k |ΔE_m,k/Δt − P_k|``, ``P_k = ⟨B u_k, (q_{k+1} ⊖ q_k)/Δt⟩``: the paper's
+  "residual between the instantaneous mechanical power dE_m/dt and the control power ⟨u, q̇⟩" (§IV,
+  Table III) summed over the nodes. A one-step defect of order Δt² divided by Δt, summed over
+  N = T/Δt nodes: O(1) in Δt (a Riemann sum of the integrator's leading defect coefficient);
 * ``energy_residual``: ``Σ_k |ΔE_m,k − ⟨B u_k, q_{k+1} ⊖ q_k⟩|`` with ``E_m`` from Pinocchio,
-  the discrete work–energy balance (zero for an integrator that conserves it exactly);
+  the discrete work–energy balance (zero for an integrator that conserves it exactly); it is
+  ``Δt ×`` the power residual, so O(Δt);
 * ``final_joint_speed``: ``|v_N|∞``;
 * ``success``: the solver reports convergence **and** every hard constraint, the dynamics and
   the initial state are met to ``spec.tolerance`` — measured here, never taken from the solver.
@@ -51,25 +56,42 @@ def constraint_errors(ocp, values) -> dict[str, float]:
     return errors
 
 
-def energy_residual(robot, xs: np.ndarray, us: np.ndarray) -> float:
-    """``Σ_k |E_m(q_{k+1}, v_{k+1}) − E_m(q_k, v_k) − ⟨B u_k, q_{k+1} ⊖ q_k⟩|``.
+def work_energy_defects(robot, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
+    """Per interval ``E_m(q_{k+1}, v_{k+1}) − E_m(q_k, v_k) − ⟨B u_k, q_{k+1} ⊖ q_k⟩`` (length N).
 
     ``E_m`` = kinetic + potential energy (Pinocchio); ``⊖`` is ``pinocchio.difference``
     (the displacement on the configuration manifold). States are ``x = (q, v, …)``;
-    anything after ``v`` (contact impulses) is ignored.
+    anything after ``v`` (contact impulses) is ignored. All NaN if the trajectory is not finite.
     """
     xs, us = np.asarray(xs, float), np.asarray(us, float)
     nq, nv = robot.nq, robot.nv
     if not (np.isfinite(xs).all() and np.isfinite(us).all()):
-        return math.nan
+        return np.full(len(us), math.nan)
     qs, vs = xs[:, :nq], xs[:, nq:nq + nv]
     energies = np.array([robot.mechanical_energy(q, v) for q, v in zip(qs, vs)])
-    total = 0.0
-    for k in range(len(us)):
-        dq = pin.difference(robot.model, qs[k], qs[k + 1])
-        work = float((robot.B @ us[k]) @ dq)
-        total += abs(energies[k + 1] - energies[k] - work)
-    return float(total)
+    work = np.array([float((robot.B @ us[k]) @ pin.difference(robot.model, qs[k], qs[k + 1]))
+                     for k in range(len(us))])
+    return np.diff(energies)[:len(us)] - work
+
+
+def _sum_abs(d: np.ndarray) -> float:
+    return math.nan if np.isnan(d).any() else float(np.sum(np.abs(d)))
+
+
+def energy_residual(robot, xs: np.ndarray, us: np.ndarray) -> float:
+    """``Σ_k |ΔE_m,k − W_k|``: the discrete work–energy balance (see `work_energy_defects`)."""
+    return _sum_abs(work_energy_defects(robot, xs, us))
+
+
+def power_residual(robot, xs: np.ndarray, us: np.ndarray, dt: float) -> float:
+    """``Σ_k |ΔE_m,k/Δt − P_k|`` with ``P_k = ⟨B u_k, (q_{k+1} ⊖ q_k)/Δt⟩`` (paper §IV, Table III).
+
+    Summed, not averaged, over the nodes: the mean over intervals (``/N``) and the Δt-weighted sum
+    (``×Δt``, which is `energy_residual`) would both be O(Δt), whereas the paper's values are flat in Δt.
+    """
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    return _sum_abs(work_energy_defects(robot, xs, us) / dt)
 
 
 def evaluate(spec, integrator, dt: float, result) -> dict:
@@ -89,6 +111,7 @@ def evaluate(spec, integrator, dt: float, result) -> dict:
     dyn = _absmax(values.c[:, :ocp.n_dynamics])
     x0_defect = _absmax(ocp.space.difference(ocp.x0, xs[0]))
     cost = values.total_cost
+    defects = work_energy_defects(robot, xs, us)  # one energy evaluation serves both residuals
     tol = float(spec.tolerance)
     success = bool(result.solver_converged and math.isfinite(cost)
                    and max_violation <= tol and dyn <= tol and x0_defect <= tol)
@@ -99,7 +122,8 @@ def evaluate(spec, integrator, dt: float, result) -> dict:
         "max_constraint_violation": float(max_violation),
         "max_dynamics_defect": float(dyn),
         "initial_state_defect": float(x0_defect),
-        "energy_residual": energy_residual(robot, xs, us),
+        "energy_residual": _sum_abs(defects),
+        "power_residual": _sum_abs(defects / float(dt)),
         "final_joint_speed": _absmax(xs[-1, robot.nq:robot.nq + robot.nv]),
         "N": N,
     }

@@ -65,8 +65,11 @@ REQUIRED: dict[str, tuple[type, ...]] = {
     "message": (str,),
     "provenance": (dict,),
 }
-#: the numeric metrics of a record (null allowed); ``solve_time_s`` is optional (older records lack it)
-NUMERIC_METRICS: tuple[str, ...] = (*(k for k, t in REQUIRED.items() if t is _NUM), "solve_time_s")
+#: numeric metrics added after records were first written: optional, so that an older record stays
+#: readable; a record without one reads as NaN ("not computed"), never as 0 (`runners.collect`)
+OPTIONAL_METRICS: tuple[str, ...] = ("solve_time_s", "power_residual")
+#: the numeric metrics of a record (null allowed)
+NUMERIC_METRICS: tuple[str, ...] = (*(k for k, t in REQUIRED.items() if t is _NUM), *OPTIONAL_METRICS)
 #: required keys of ``record["config"]``
 CONFIG_REQUIRED: dict[str, tuple[type, ...]] = {
     "problem": (str,), "integrator": (str,), "solver": (str,), "dt": (float, int), "seed": (int,),
@@ -164,6 +167,10 @@ def validate_record(record: Any, source: str = "record") -> dict:
             if not ok:
                 names = " or ".join("null" if t is type(None) else t.__name__ for t in types)
                 raise RecordError(f"{source}: key {where + key!r} must be {names}, got {type(val).__name__} {val!r:.80}")
+    for key in OPTIONAL_METRICS:  # absent is fine (older record); present must be a number or null
+        val = record.get(key)
+        if key in record and (isinstance(val, bool) or not isinstance(val, _NUM)):
+            raise RecordError(f"{source}: key {key!r} must be int or float or null, got {type(val).__name__} {val!r:.80}")
     if record["status"] not in STATUSES:
         raise RecordError(f"{source}: key 'status' must be one of {list(STATUSES)}, got {record['status']!r}")
     for i, entry in enumerate(record["trace"]):

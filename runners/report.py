@@ -251,17 +251,18 @@ def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_REC
             f"`error`" + (f" ({len(df) - len(used)} other records of the cache — other options or older "
                          "configurations — are not used)." if len(df) > len(used) else "."), ""]
     specs = (("table1", "success_rate", tables.fmt_rate), ("table2", "cost", tables.fmt_cost),
-             ("table3", "energy_mean", fmt_sig))
+             ("table3", "residual_mean", fmt_sig))
     for name, value_col, diff_fmt in specs:
         t = tables.TABLES[name](df)
         pub = tables.read_published(name, published_dir)
-        rows = comparison_rows(t, pub, value_col, diff_fmt)
-        out += [f"## {t.title.split(' — ')[0]}", "", "Reproduced:", "", tables.to_markdown(t).rstrip(), "",
-                "Published:", "", md_table(list(pub.columns), pub.values.tolist()), "",
-                f"Reproduced / published ({_mark_counts(rows)}):", "",
-                md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
+        out += [f"## {t.title.split(' — ')[0]}", ""]
+        out += _compared(t, pub, value_col, diff_fmt, show_published=True)
         if name == "table1":
             out += _solver_converged_table(t)
+        if name == "table3":
+            out += ["Beside it, the same runs scored by the work–energy balance Σ_k |ΔE_m,k − W_k| (= Δt × the power "
+                    "residual: O(Δt), where the power residual is O(1); paper/PROTOCOL.md, \"Energy residual\"):", ""]
+            out += _compared(tables.table3_energy_residual(df), pub, value_col, diff_fmt, show_published=False)
     t4 = tables.table4_replay(df)
     out += ["## Table 4 (not in the paper): the plans replayed in MuJoCo", "",
             "The energy residual measures an integrator against itself; an independent simulator says whether a "
@@ -288,6 +289,16 @@ def used_runs(df: pd.DataFrame) -> pd.DataFrame:
     figs = [figures.select_run(df, spec) for spec in figures.TRACE_FIGURES]
     keys = list(grid["key"]) + [r["key"] for r in figs if r is not None]
     return df[df["key"].isin(keys)].reset_index(drop=True)
+
+
+def _compared(t: Table, pub: pd.DataFrame, value_col: str, diff_fmt, show_published: bool) -> list[str]:
+    """A reproduced table, (the published one,) and their comparison grid with its mark counts."""
+    rows = comparison_rows(t, pub, value_col, diff_fmt)
+    out = ["Reproduced:", "", tables.to_markdown(t).rstrip(), ""]
+    if show_published:
+        out += ["Published:", "", md_table(list(pub.columns), pub.values.tolist()), ""]
+    return out + [f"Reproduced / published ({_mark_counts(rows)}):", "",
+                  md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
 
 
 def _solver_converged_table(t: Table) -> list[str]:

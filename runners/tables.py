@@ -12,8 +12,10 @@ fixed float formats, a title line. A cell with no run says ``not run``; a failed
 * Table II — task cost of seed 0 per method × Δt; a failure shows as ``fail (max_iter)``,
   ``fail (diverged)``, ``fail (error)`` or, for a solver that stopped on its own criterion
   with constraints violated beyond the problem's tolerance, ``fail (constraints 2.1e-03, cost 1.748)``.
-* Table III — energy residual ``mean (std)`` over the instances with a trajectory (failed runs
-  included, as in the paper's 4.0e42 for Croco/Euler at 100 ms; error runs have none).
+* Table III — power residual ``Σ_k |ΔE_m,k/Δt − P_k|`` (the paper's "residual between dE_m/dt and
+  the control power", §IV) ``mean (std)`` over the instances with a trajectory (failed runs included,
+  as in the paper's 4.0e42 for Croco/Euler at 100 ms; error runs have none). The work–energy balance
+  ``Σ_k |ΔE_m,k − W_k|`` (= Δt × the power residual) is ``table3(..., metric="energy_residual")``.
 
 Only runs of the table's protocol enter a table: a run whose name carries extra overrides
 (``…-seed3[solver.max_iter=3]``) was run with non-default options and is left out (``--any-options``
@@ -240,13 +242,27 @@ def table2(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Seq
     return _grid("table2", title, methods, dts, text, data)
 
 
+#: Table III's residuals: column → (the title's name of it, its formula)
+RESIDUALS = {
+    "power_residual": ("power residual", "Σ_k |ΔE_m,k/Δt − P_k|"),
+    "energy_residual": ("work–energy residual", "Σ_k |ΔE_m,k − W_k|"),
+}
+
+
 def table3(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Sequence[float] = DTS,
-           seeds: Sequence[int] = SEEDS, problem: str = PROBLEM, any_options: bool = False) -> Table:
-    """Energy residual ``mean (std)`` over instances (sample std, ddof = 1)."""
+           seeds: Sequence[int] = SEEDS, problem: str = PROBLEM, any_options: bool = False,
+           metric: str = "power_residual") -> Table:
+    """Residual ``mean (std)`` over instances (sample std, ddof = 1): by default the paper's power
+    residual (§IV, O(1) in Δt), ``metric="energy_residual"`` the work–energy balance (O(Δt)).
+    A record made before ``metric`` existed has none: such cells say ``not computed``."""
+    if metric not in RESIDUALS:
+        raise ValueError(f"metric must be one of {list(RESIDUALS)}, got {metric!r}")
     runs, cells, n_common = _protocol_cells(df, methods, dts, seeds, problem, any_options)
     text, data = {}, []
     for m, dt, g in cells:
-        e = g["energy_residual"].astype(float).to_numpy() if len(g) else np.array([])
+        e = g[metric].astype(float).to_numpy() if len(g) else np.array([])
+        has_trajectory = g["energy_residual"].astype(float).notna().to_numpy() if len(g) else np.array([], bool)
+        n_missing = int((np.isnan(e) & has_trajectory).sum())  # a trajectory, but the metric was not computed
         e = e[np.isfinite(e)]
         n_err = int((g["status"] == "error").sum()) if len(g) else 0
         n_fail = int((~g["success"].astype(bool)).sum()) if len(g) else 0
@@ -255,19 +271,23 @@ def table3(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Seq
         if len(g) == 0:
             cell = NOT_RUN
         elif e.size == 0:
-            cell = "fail (error)" if n_err == len(g) else "fail (no trajectory)"
+            cell = ("not computed" if n_missing else
+                    "fail (error)" if n_err == len(g) else "fail (no trajectory)")
         else:
             cell = f"{fmt_sig(mean)} ({fmt_sig(std) if e.size > 1 else '–'})"
             cell += f" (n={e.size})" if e.size != n_common else ""
             cell += _error_note(n_err)
         text[(m.name, _dt_key(dt))] = cell
         data.append({"method": m.name, "solver": m.solver, "integrator": m.integrator, "dt": _dt_key(dt),
-                     "n_runs": len(g), "n_energy": int(e.size), "n_failed": n_fail, "n_error": n_err,
-                     "energy_mean": mean, "energy_std": std, "cell": cell})
-    title = (f"Table III — {problem}: mean (std) of the energy residual Σ|ΔE_m − W| over {n_common} instances "
+                     "metric": metric, "n_runs": len(g), "n_values": int(e.size), "n_not_computed": n_missing,
+                     "n_failed": n_fail, "n_error": n_err, "residual_mean": mean, "residual_std": std, "cell": cell})
+    name, formula = RESIDUALS[metric]
+    title = (f"Table III — {problem}: mean (std) of the {name} {formula} over {n_common} instances "
              "(failed runs included)")
-    notes = ["`(n=k)`: mean over a different number of runs; `[k error]`: runs without a trajectory."]
-    return _grid("table3", title, methods, dts, text, data, notes)
+    notes = ["`(n=k)`: mean over a different number of runs; `[k error]`: runs without a trajectory; "
+             "`not computed`: records made before this metric existed."]
+    return _grid("table3" if metric == "power_residual" else f"table3_{metric}", title, methods, dts, text, data,
+                 notes)
 
 
 def table4_replay(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Sequence[float] = DTS,
@@ -299,7 +319,13 @@ def table4_replay(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, d
     return _grid("table4_replay", title, methods, dts, text, data, notes)
 
 
-TABLES = {"table1": table1, "table2": table2, "table3": table3, "table4_replay": table4_replay}
+def table3_energy_residual(df: pd.DataFrame, **kwargs) -> Table:
+    """Table III with the work–energy balance ``Σ_k |ΔE_m,k − W_k|`` (printed beside the headline)."""
+    return table3(df, metric="energy_residual", **kwargs)
+
+
+TABLES = {"table1": table1, "table2": table2, "table3": table3, "table3_energy_residual": table3_energy_residual,
+          "table4_replay": table4_replay}
 
 
 # -- rendering -------------------------------------------------------------------------------------------

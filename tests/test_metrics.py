@@ -9,7 +9,7 @@ from integrators.euler import SemiImplicitEuler
 from problems.robot import Robot
 from problems.spec import ProblemSpec
 from problems.terms import ConfigurationTarget, ControlEffort, JointVelocity
-from runners.metrics import energy_residual, evaluate
+from runners.metrics import energy_residual, evaluate, power_residual
 from solvers.result import Result
 
 G = 9.81
@@ -17,12 +17,12 @@ G = 9.81
 
 # -- energy residual -----------------------------------------------------------------------------
 
-def _point_pendulum(m=1.3, length=0.7):
+def _point_pendulum(m=1.3, length=0.7, g=G):
     """A point mass on a massless rod, *continuous* revolute joint about y (q = (cos θ, sin θ))."""
     model = pin.Model()
     j = model.addJoint(0, pin.JointModelRUBY(), pin.SE3.Identity(), "hinge")
     model.appendBodyToJoint(j, pin.Inertia(m, np.array([0.0, 0.0, -length]), np.zeros((3, 3))), pin.SE3.Identity())
-    model.gravity.linear = np.array([0.0, 0.0, -G])
+    model.gravity.linear = np.array([0.0, 0.0, -g])
     data = model.createData()
 
     def energy(q, v):
@@ -84,6 +84,80 @@ def test_energy_residual_uses_the_actuation_matrix():
     xs = np.array([np.r_[q0, 0.0, 0.0], np.r_[q2, 0.0, 0.0]])
     dE = robot.mechanical_energy(q2, np.zeros(2)) - robot.mechanical_energy(q0, np.zeros(2))
     assert energy_residual(robot, xs, np.array([[2.0]])) == pytest.approx(abs(dE - 2.0 * 0.3), rel=1e-12)
+
+
+# -- power residual (paper §IV, Table III) ---------------------------------------------------------
+
+def _pendulum_states(theta, theta_dot):
+    return np.column_stack([np.cos(theta), np.sin(theta), theta_dot])
+
+
+def _euler_pendulum(dt, T, torque, m, length, g=G, theta0=0.4):
+    """Semi-implicit Euler on θ̈ = (u − m g l sin θ)/(m l²): v⁺ = v + Δt θ̈(θ, u), θ⁺ = θ + Δt v⁺
+    (the scheme of integrators/euler.py, written out so that the test does not depend on it)."""
+    n = round(T / dt)
+    t = dt * np.arange(n)
+    u = torque(t)
+    theta, v = [theta0], [0.0]
+    for k in range(n):
+        v.append(v[-1] + dt * (u[k] - m * g * length * np.sin(theta[-1])) / (m * length ** 2))
+        theta.append(theta[-1] + dt * v[-1])
+    return _pendulum_states(np.array(theta), np.array(v)), u[:, None]
+
+
+def test_power_residual_constant_torque_rotor_closed_form():
+    """No gravity, constant torque τ on inertia I = m l²: semi-implicit Euler's one-step defect is exactly
+    ΔE_k − W_k = ½Δt τ (v_k + v_{k+1}) − Δt τ v_{k+1} = −½ Δt² τ²/I, so the power residual is
+    N · ½ Δt τ²/I = ½ T τ²/I at every Δt (and the work–energy residual ½ T Δt τ²/I ∝ Δt).
+    The exact motion θ = ½ (τ/I) t² sampled at the nodes has ΔE_k = W_k: residual 0."""
+    m, length, tau, T = 1.3, 0.7, 2.0, 1.0
+    robot, _, _ = _point_pendulum(m, length, g=0.0)
+    inertia = m * length ** 2
+    expected = 0.5 * T * tau ** 2 / inertia
+    for dt in (0.1, 0.05, 0.01):
+        xs, us = _euler_pendulum(dt, T, lambda t: np.full_like(t, tau), m, length, g=0.0, theta0=0.0)
+        assert power_residual(robot, xs, us, dt) == pytest.approx(expected, rel=1e-9)
+        assert energy_residual(robot, xs, us) == pytest.approx(expected * dt, rel=1e-9)
+        t = dt * np.arange(round(T / dt) + 1)
+        exact = _pendulum_states(0.5 * tau / inertia * t ** 2, tau / inertia * t)
+        assert power_residual(robot, exact, np.full((len(t) - 1, 1), tau), dt) < 1e-9
+
+
+def test_power_residual_is_order_one_in_dt_for_euler():
+    """A driven pendulum, u(t) = 1.5 sin 3t, 2 s from θ = 0.4 at rest, semi-implicit Euler.
+
+    Expanding one step to second order (a = θ̈ at the node): ΔE_k − W_k = Δt² c(t_k) + O(Δt³) with
+    c = ½ (m g l cos θ θ̇² − m l² a²). The power residual is Σ_k |ΔE_k − W_k|/Δt = Σ_k Δt |c(t_k)| + O(Δt):
+    a Riemann sum of ∫|c| dt, so it converges to that integral at first order in Δt (the Euler trajectory
+    is itself O(Δt) off the exact one). Checked: within 3 % of ∫|c| dt at Δt = 1 ms, its ratio between Δt
+    and Δt/2 is 1 + O(Δt) (within 5 % for Δt ≤ 20 ms), and the gap to the limit halves with Δt (first order).
+    The work–energy residual (the Δt-weighted sum) halves instead: a mean or a Δt-weighted sum fails this."""
+    m, length, T = 1.3, 0.7, 2.0
+    robot, _, _ = _point_pendulum(m, length)
+    torque = lambda t: 1.5 * np.sin(3.0 * t)  # noqa: E731
+    # ∫|c| dt on a fine Euler trajectory (Δt = 1e-5: O(Δt) from the exact one), trapezoidal rule
+    fine_dt = 1e-5
+    xs, us = _euler_pendulum(fine_dt, T, torque, m, length)
+    theta, v = np.arctan2(xs[:-1, 1], xs[:-1, 0]), xs[:-1, 2]
+    a = (us[:, 0] - m * G * length * np.sin(theta)) / (m * length ** 2)
+    c = 0.5 * np.abs(m * G * length * np.cos(theta) * v ** 2 - m * length ** 2 * a ** 2)
+    limit = float(np.sum(c) * fine_dt)
+    assert limit > 1.0  # a non-trivial value
+    dts = (0.02, 0.01, 0.005, 0.001)
+    power = {dt: power_residual(robot, *_euler_pendulum(dt, T, torque, m, length), dt) for dt in dts}
+    energy = {dt: energy_residual(robot, *_euler_pendulum(dt, T, torque, m, length)) for dt in dts}
+    assert power[0.001] == pytest.approx(limit, rel=0.03)
+    for dt in (0.02, 0.01):
+        assert power[dt] / power[dt / 2] == pytest.approx(1.0, abs=0.05)
+        assert energy[dt] / energy[dt / 2] == pytest.approx(2.0, rel=0.1)
+    gaps = [abs(power[dt] - limit) for dt in (0.02, 0.01, 0.005)]
+    assert 0.3 < gaps[1] / gaps[0] < 0.7 and 0.3 < gaps[2] / gaps[1] < 0.7
+
+
+def test_power_residual_rejects_a_bad_dt():
+    robot, _, _ = _point_pendulum()
+    with pytest.raises(ValueError, match="dt must be > 0"):
+        power_residual(robot, np.zeros((2, 3)) + [1.0, 0.0, 0.0], np.zeros((1, 1)), 0.0)
 
 
 # -- evaluate ------------------------------------------------------------------------------------
@@ -149,6 +223,7 @@ def test_evaluate_feasible_trajectory(acrobot_case):
     W = us[:, 0] * np.diff(xs[:, 1])
     assert m["energy_residual"] == pytest.approx(np.sum(np.abs(np.diff(E) - W)), rel=1e-12)
     assert m["energy_residual"] > 1e-3  # Euler does not conserve energy
+    assert m["power_residual"] == pytest.approx(m["energy_residual"] / DT, rel=1e-12)
 
 
 @pytest.mark.parametrize("which", ["final", "mid_speed"])
@@ -193,7 +268,7 @@ def test_non_finite_trajectory(acrobot_case):
     bad[6, 2] = np.nan
     m = evaluate(_spec(acrobot_case), SemiImplicitEuler(), DT, _result(bad, us))
     assert m["success"] is False
-    assert np.isnan(m["energy_residual"]) and np.isnan(m["max_dynamics_defect"])
+    assert np.isnan(m["energy_residual"]) and np.isnan(m["max_dynamics_defect"]) and np.isnan(m["power_residual"])
 
 
 def test_wrong_shape_is_rejected(acrobot_case):
@@ -213,6 +288,7 @@ def test_ur5_at_rest_with_gravity_compensation():
     us = np.tile(robot.gravity_compensation(spec.q0), (n, 1))
     m = evaluate(spec, SemiImplicitEuler(), DT, _result(xs, us))
     assert m["energy_residual"] < 1e-12
+    assert m["power_residual"] < 1e-10  # ΔE = 0 and P = ⟨B g(q), 0⟩ = 0 at every node
     assert m["max_dynamics_defect"] < 1e-10
     assert m["final_joint_speed"] == 0.0
     assert m["cost"] < 1e-20  # gravity-compensated effort and velocity cost are both zero

@@ -45,6 +45,7 @@ def test_roundtrip_nan_to_null(tmp_path):
     (lambda r: r.update(success="yes"), "key 'success' must be bool"),
     (lambda r: r.update(cost="1.5"), "key 'cost' must be int or float or null"),
     (lambda r: r.update(status="ok"), "key 'status' must be one of"),
+    (lambda r: r.update(power_residual="5"), "key 'power_residual' must be int or float or null"),
     (lambda r: r["trace"][0].pop("mu"), "missing required key 'trace[0].mu'"),
 ])
 def test_read_rejects_bad_records_naming_the_key(tmp_path, mutate, message):
@@ -58,6 +59,23 @@ def test_read_rejects_bad_records_naming_the_key(tmp_path, mutate, message):
     with pytest.raises(RecordError):  # and write_record refuses to write it
         write_record(tmp_path / "out.json", rec)
     assert not (tmp_path / "out.json").exists()
+
+
+def test_record_without_a_newer_metric_reads_as_not_computed(tmp_path):
+    """An older record (no ``power_residual``) is valid and collects as NaN, never as 0; a newer one
+    keeps its value, and a null (non-finite trajectory) is NaN too."""
+    old = make_record(key="a" * 64)
+    assert "power_residual" not in old
+    write_record(tmp_path / "a.json", old)
+    write_record(tmp_path / "b.json", make_record(key="b" * 64, power_residual=5.0,
+                                                  config={**old["config"], "seed": 1}))
+    write_record(tmp_path / "c.json", make_record(key="c" * 64, power_residual=float("nan"),
+                                                  config={**old["config"], "seed": 2}))
+    df = load_records(tmp_path).set_index("key")
+    assert df["power_residual"].dtype == "float64"
+    assert math.isnan(df.loc["a" * 64, "power_residual"]) and math.isnan(df.loc["c" * 64, "power_residual"])
+    assert df.loc["b" * 64, "power_residual"] == 5.0
+    assert df.loc["a" * 64, "energy_residual"] == 0.5
 
 
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path):

@@ -13,18 +13,20 @@ from runners import collect, records, tables
 from runners.tables import DTS, NOT_RUN, PAPER_METHODS, fmt_sig
 
 PAIR = {m.name: (m.solver, m.integrator) for m in PAPER_METHODS}
+ABSENT = object()  # a metric the record does not have (made before the metric existed)
 
 
 def make_record(method: str, dt: float, seed: int, *, status="converged", success=True, cost=1.0,
                 energy=1.0, cv=0.0, iterations=10, wall=0.5, extra: str = "", date="2026-01-01T00:00:00+00:00",
-                problem="ur5_waypoints", version="v1") -> dict:
+                problem="ur5_waypoints", version="v1", power=ABSENT, converged=None) -> dict:
+    """A schema-valid record; ``power`` defaults to ``energy / dt`` (the identity of the two residuals)."""
     solver, integrator = PAIR.get(method, method.split("+"))
     config = {"problem": problem, "integrator": integrator, "solver": solver, "dt": dt, "seed": seed,
               "N": round(1.0 / dt), "options": {"solver": {"max_iter": 500}, "extra": extra}}
-    return {
+    rec = {
         "key": records.record_key(config, version), "run_name": records.run_name(problem, integrator, solver, dt, seed)
         + extra, "config": config, "status": status, "success": success,
-        "solver_converged": status == "converged", "iterations": iterations,
+        "solver_converged": status == "converged" if converged is None else converged, "iterations": iterations,
         "cost": None if status == "error" else cost, "max_constraint_violation": None if status == "error" else cv,
         "constraint_errors": {}, "max_dynamics_defect": 0.0, "initial_state_defect": 0.0,
         "energy_residual": None if status == "error" else energy, "final_joint_speed": 0.0,
@@ -33,6 +35,11 @@ def make_record(method: str, dt: float, seed: int, *, status="converged", succes
         "provenance": {"date": date, "git_sha": "abc", "code_version": version, "hostname": "h", "cpu": "cpu",
                        "n_cpus": 2, "packages": {"numpy": "2"}},
     }
+    if power is not ABSENT:
+        rec["power_residual"] = power
+    elif status != "error":
+        rec["power_residual"] = energy / dt
+    return rec
 
 
 def frame(tmp_path, recs) -> pd.DataFrame:
@@ -99,15 +106,42 @@ def test_table2_failures_render_as_failures(grid, tmp_path):
 
 
 def test_table3_mean_std_over_instances(grid):
-    t = tables.table3(grid)
+    t = tables.table3_energy_residual(grid)
     # energies 0..9: mean 4.5, sample std 3.03
     assert cell(t, "iddp_euler", 0.02) == "4.50 (3.03)"
     # Croco/Euler 50 ms: the error run has no trajectory (9 values of 1.0)
     assert cell(t, "croco_euler", 0.05) == "1.00 (0) (n=9) [1 error]"
     assert cell(t, "iddp_variational", 0.05) == NOT_RUN
     d = t.data.set_index(["method", "dt"])
-    assert d.loc[("iddp_euler", 0.02), "energy_mean"] == pytest.approx(4.5)
-    assert d.loc[("iddp_euler", 0.02), "energy_std"] == pytest.approx(pd.Series(range(10)).std())
+    assert d.loc[("iddp_euler", 0.02), "residual_mean"] == pytest.approx(4.5)
+    assert d.loc[("iddp_euler", 0.02), "residual_std"] == pytest.approx(pd.Series(range(10)).std())
+    assert "work–energy residual" in t.title
+
+
+def test_table3_headline_is_the_power_residual(grid, tmp_path):
+    t = tables.table3(grid)
+    assert "power residual Σ_k |ΔE_m,k/Δt − P_k|" in t.title
+    assert cell(t, "iddp_euler", 0.02) == "225 (151)"  # energies 0..9 over Δt = 20 ms: × 50
+    assert cell(t, "croco_euler", 0.05) == "20.0 (0) (n=9) [1 error]"
+    # records made before the metric existed: "not computed", never 0; the work–energy table still has them
+    recs = [make_record("iddp_euler", 0.1, s, status="diverged", success=False, power=None) for s in range(2)]
+    for r in recs:
+        r["energy_residual"] = None  # a non-finite trajectory: both residuals null
+    assert cell(tables.table3(frame(tmp_path / "nan", recs)), "iddp_euler", 0.1) == "fail (no trajectory)"
+    recs = [make_record("iddp_euler", 0.1, s, energy=2.0) for s in range(3)]
+    for r in recs[:2]:
+        del r["power_residual"]
+    mixed = frame(tmp_path / "mixed", recs)
+    assert cell(tables.table3(mixed), "iddp_euler", 0.1) == "20.0 (–) (n=1)"
+    d = tables.table3(mixed).data.set_index(["method", "dt"]).loc[("iddp_euler", 0.1)]
+    assert d["n_not_computed"] == 2 and d["n_values"] == 1
+    for r in recs:
+        r.pop("power_residual", None)
+    none = frame(tmp_path / "none", recs)
+    assert cell(tables.table3(none), "iddp_euler", 0.1) == "not computed"
+    assert cell(tables.table3_energy_residual(none), "iddp_euler", 0.1) == "2.00 (0)"
+    with pytest.raises(ValueError, match="metric must be one of"):
+        tables.table3(grid, metric="cost")
 
 
 def test_only_protocol_runs_newest_first(tmp_path):
