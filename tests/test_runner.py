@@ -217,16 +217,21 @@ def test_multirun_then_collect(tmp_path):
     assert len(list((tmp_path / "rec").glob("*.json"))) == 4
     assert len(list((tmp_path / "sweep").glob("*/record.json"))) == 4
     out = tmp_path / "runs.parquet"
+    # this checkout's runners (not whatever `runners` the interpreter has installed)
     col = subprocess.run([sys.executable, "-m", "runners.collect", str(tmp_path / "rec"), str(out)],
-                         capture_output=True, text=True, cwd=tmp_path, timeout=120)
+                         capture_output=True, text=True, cwd=tmp_path, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert col.returncode == 0, col.stderr
     df = pd.read_parquet(out)
     assert len(df) == 4
     assert sorted(zip(df["dt"], df["seed"])) == [(0.1, 0), (0.1, 1), (0.2, 0), (0.2, 1)]
     assert set(df["problem"]) == {"acrobot"} and set(df["status"]) == {"max_iter"}
     assert (df["n_trace"] == 2).all() and (df["iterations"] == 1).all()
-    assert {"cost", "energy_residual", "max_dynamics_defect", "constraint_error.upright"} <= set(df.columns)
+    assert {"cost", "energy_residual", "power_residual", "max_dynamics_defect", "constraint_error.upright"} <= set(df.columns)
     assert df["success"].dtype == bool and df["cost"].dtype == float
+    # every new record carries the power residual, Δt⁻¹ × the work–energy balance
+    assert df["power_residual"].notna().all()
+    assert (df["power_residual"] - df["energy_residual"] / df["dt"]).abs().max() <= 1e-9 * df["power_residual"].max()
     T = read_record(next((tmp_path / "rec").glob("*.json")))["config"]["options"]["problem"]["T"]
     assert (df["N"] == (T / df["dt"]).round().astype(int)).all()
 
