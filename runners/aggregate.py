@@ -3,9 +3,10 @@
 * `success_rate` — fraction of runs with ``success`` per group.
 * `shifted_geometric_mean` — ``exp(mean(log(x + s))) − s``, the usual benchmark mean that neither
   a few huge nor a few tiny values dominate (Mittelmann; qpbenchmark).
-* `summary` — per group: runs, successes, errors, success rate, shifted geometric means of
-  iterations and wall time with **failed runs counted at the limit** (``iter_limit`` iterations,
-  ``time_limit`` seconds), so a solver does not look fast by failing fast.
+* `summary` — per group: runs, successes, errors, success rate, converged runs and the median of
+  their iterations (failures counted apart, never at a made-up iteration count), shifted geometric
+  means of iterations and wall time with **failed runs counted at the limit** (``iter_limit``
+  iterations, ``time_limit`` seconds), so a solver does not look fast by failing fast.
 * `performance_profile` — Dolan–Moré: for each instance, the ratio of a group's metric to the best
   group's on that instance (∞ when the group failed), and the fraction of instances with ratio ≤ τ.
 * `convergence_profile` — fraction of a group's runs solved within k iterations (or seconds).
@@ -57,42 +58,52 @@ def success_rate(df: pd.DataFrame, by: Sequence[str] = DEFAULT_GROUP) -> pd.Data
     return out
 
 
-def at_limit(df: pd.DataFrame, column: str, limit: float) -> pd.Series:
-    """``column`` with every failed run (``success`` false) replaced by ``max(limit, value)``."""
+def at_limit(df: pd.DataFrame, column: str, limit: float, solved: str = "success") -> pd.Series:
+    """``column`` with every failed run (``solved`` false) replaced by ``max(limit, value)``."""
     values = df[column].astype(float)
-    failed = ~df["success"].astype(bool)
+    failed = ~df[solved].astype(bool)
     return values.where(~failed, np.fmax(values.fillna(limit), limit))
 
 
 def summary(df: pd.DataFrame, by: Sequence[str] = DEFAULT_GROUP, *, iter_limit: float = ITER_LIMIT,
             time_limit: float | None = None, shift_iterations: float = SHIFT_ITERATIONS,
-            shift_time_s: float = SHIFT_TIME_S, time_column: str = SOLVE_TIME) -> pd.DataFrame:
-    """Per group: ``n_runs, n_success, n_failed, n_error, success_rate, sgm_iterations, sgm_time_s``,
-    ``median_time_s`` (the measured times of all runs, failures as they are) and
-    ``median_wall_time_s`` (the whole plug-in call: transcription, code loading and solve).
+            shift_time_s: float = SHIFT_TIME_S, time_column: str = SOLVE_TIME,
+            solved: str = "success") -> pd.DataFrame:
+    """Per group: ``n_runs, n_success, n_failed, n_error, success_rate``, ``n_converged``,
+    ``n_not_converged``, ``median_iterations`` (over the runs whose solver converged only: a failure
+    is counted, not given an iteration count), ``sgm_iterations, sgm_time_s``, ``median_time_s``
+    (the measured times of all runs, failures as they are) and ``median_wall_time_s`` (the whole
+    plug-in call: transcription, code loading and solve).
 
     Times are ``time_column``: by default each solver's own timing of its solve, the number to
-    compare solvers by. Failed runs count ``iter_limit`` iterations and ``time_limit`` seconds
-    (default: the longest time of any run in ``df``, i.e. the slowest observed solve), or their
-    own value if larger.
+    compare solvers by. In the shifted geometric means a run that is not ``solved`` (``"success"``:
+    the strict score; ``"solver_converged"``: the paper's criterion, so that a converged penalty run
+    counts at its real iteration count) counts ``iter_limit`` iterations and ``time_limit`` seconds
+    (default: the longest time of any run in ``df``, i.e. the slowest observed solve), or its own
+    value if larger.
     """
     times = df[time_column].astype(float)
     if time_limit is None:
         time_limit = float(np.nanmax(times)) if times.notna().any() else 0.0
     work = df.assign(_t=times)
-    work = work.assign(_iters=at_limit(work, "iterations", iter_limit), _time=at_limit(work, "_t", time_limit))
+    work = work.assign(_iters=at_limit(work, "iterations", iter_limit, solved),
+                       _time=at_limit(work, "_t", time_limit, solved))
     rows = []
     for key, g in _groups(work, by):
         key = key if isinstance(key, tuple) else (key,)
         n, k = len(g), int(g["success"].sum())
+        conv = g["solver_converged"].astype(bool)
+        its = g.loc[conv, "iterations"].astype(float)
         wall = g["wall_time_s"].astype(float) if "wall_time_s" in g else pd.Series(np.nan, index=g.index)
         rows.append({**dict(zip(by, key)), "n_runs": n, "n_success": k, "n_failed": n - k,
                      "n_error": int((g["status"] == "error").sum()), "success_rate": k / n,
+                     "n_converged": int(conv.sum()), "n_not_converged": int((~conv).sum()),
+                     "median_iterations": float(its.median()) if len(its) else float("nan"),
                      "sgm_iterations": shifted_geometric_mean(g["_iters"], shift_iterations),
                      "sgm_time_s": shifted_geometric_mean(g["_time"], shift_time_s),
                      "median_time_s": float(g["_t"].median()), "median_wall_time_s": float(wall.median())})
-    cols = [*by, "n_runs", "n_success", "n_failed", "n_error", "success_rate", "sgm_iterations", "sgm_time_s",
-            "median_time_s", "median_wall_time_s"]
+    cols = [*by, "n_runs", "n_success", "n_failed", "n_error", "success_rate", "n_converged", "n_not_converged",
+            "median_iterations", "sgm_iterations", "sgm_time_s", "median_time_s", "median_wall_time_s"]
     return pd.DataFrame(rows, columns=cols)
 
 

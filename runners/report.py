@@ -215,18 +215,23 @@ def aggregate_section(df: pd.DataFrame) -> list[str]:
     lines = ["## Aggregates over the UR5 grid (paper rows and peers)", ""]
     if runs.empty:
         return lines + ["No UR5 grid runs."]
-    s = aggregate.summary(runs, by=("solver", "integrator"))
-    lines.append(f"Shifted geometric means (shift {aggregate.SHIFT_ITERATIONS:g} iterations, "
-                 f"{aggregate.SHIFT_TIME_S:g} s), failed runs counted at the limit ({aggregate.ITER_LIMIT} "
-                 "iterations, the slowest observed solve time); all Δt and seeds of the grid. Times are solve "
-                 "times: each plug-in times its own solve call, without transcribing the problem or loading "
-                 "compiled code; the wall time (the whole plug-in call, building included) is beside it. Medians "
-                 "are measured, failures included as they ran.")
-    lines += ["", md_table(["method", "runs", "solved", "errors", "success rate", "sgm iterations",
-                            "sgm solve time [s]", "median solve time [s]", "median wall time [s]"],
-                           [[figures.method_label(r.solver, r.integrator), str(r.n_runs), str(r.n_success),
-                             str(r.n_error), f"{r.success_rate:.2f}", f"{r.sgm_iterations:.1f}", f"{r.sgm_time_s:.3f}",
-                             f"{r.median_time_s:.3f}", f"{r.median_wall_time_s:.3f}"]
+    s = aggregate.summary(runs, by=("solver", "integrator"), solved="solver_converged")
+    lines.append("All Δt and seeds of the grid. *Converged*: the solver's own flag (the paper's criterion); "
+                 "*median iterations* over the converged runs only, the others counted apart (*not converged*); "
+                 "*solved*: the strict score (converged and every hard constraint met). Shifted geometric means "
+                 f"(shift {aggregate.SHIFT_ITERATIONS:g} iterations, {aggregate.SHIFT_TIME_S:g} s) count a run "
+                 f"that did not converge at the limit ({aggregate.ITER_LIMIT} iterations, the slowest observed "
+                 "solve time) and a converged one at its real count. Times are solve times: each plug-in times its "
+                 "own solve call, without transcribing the problem or loading compiled code; the wall time (the "
+                 "whole plug-in call, building included) is beside it. Medians of times are measured, failures "
+                 "included as they ran.")
+    lines += ["", md_table(["method", "runs", "converged", "median iterations (converged)", "not converged",
+                            "solved (strict)", "errors", "sgm iterations", "sgm solve time [s]",
+                            "median solve time [s]", "median wall time [s]"],
+                           [[figures.method_label(r.solver, r.integrator), str(r.n_runs), str(r.n_converged),
+                             "—" if math.isnan(r.median_iterations) else f"{r.median_iterations:g}",
+                             str(r.n_not_converged), str(r.n_success), str(r.n_error), f"{r.sgm_iterations:.1f}",
+                             f"{r.sgm_time_s:.3f}", f"{r.median_time_s:.3f}", f"{r.median_wall_time_s:.3f}"]
                             for r in s.itertuples()], align_right_from=1)]
     return lines
 
@@ -250,7 +255,7 @@ def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_REC
     out += [f"**{len(used)} runs** behind the tables and figures, {n_fail} failed, of which {n_err} with status "
             f"`error`" + (f" ({len(df) - len(used)} other records of the cache — other options or older "
                          "configurations — are not used)." if len(df) > len(used) else "."), ""]
-    specs = (("table1", "success_rate", tables.fmt_rate), ("table2", "cost", tables.fmt_cost),
+    specs = (("table1", "rate", tables.fmt_rate), ("table2", "cost", tables.fmt_cost),
              ("table3", "residual_mean", fmt_sig))
     for name, value_col, diff_fmt in specs:
         t = tables.TABLES[name](df)
@@ -258,7 +263,10 @@ def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_REC
         out += [f"## {t.title.split(' — ')[0]}", ""]
         out += _compared(t, pub, value_col, diff_fmt, show_published=True)
         if name == "table1":
-            out += _solver_converged_table(t)
+            out += ["The same runs by the strict score (converged **and** every hard constraint and the dynamics met "
+                    "to the problem tolerance, measured by the harness): a penalty solver such as Crocoddyl meets no "
+                    "hard constraint exactly, as the paper notes.", ""]
+            out += _compared(tables.table1_success(df), pub, "rate", diff_fmt, show_published=False)
         if name == "table3":
             out += ["Beside it, the same runs scored by the work–energy balance Σ_k |ΔE_m,k − W_k| (= Δt × the power "
                     "residual: O(Δt), where the power residual is O(1); paper/PROTOCOL.md, \"Energy residual\"):", ""]
@@ -299,22 +307,6 @@ def _compared(t: Table, pub: pd.DataFrame, value_col: str, diff_fmt, show_publis
         out += ["Published:", "", md_table(list(pub.columns), pub.values.tolist()), ""]
     return out + [f"Reproduced / published ({_mark_counts(rows)}):", "",
                   md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
-
-
-def _solver_converged_table(t: Table) -> list[str]:
-    """Table I with the solvers' own convergence flag: the paper does not say how it scored the
-    penalty baseline (Croco never meets a hard constraint exactly), so both readings are shown."""
-    data = t.data.set_index(["method", "dt"])
-    rows = []
-    for m in tables.PAPER_METHODS:
-        cells = []
-        for dt in tables.DTS:
-            d = data.loc[(m.name, round(dt, 9))]
-            cells.append(NOT_RUN if d["n_runs"] == 0 else tables.fmt_rate(d["solver_converged_rate"]))
-        rows.append([m.label, m.integrator_label, *cells])
-    return ["Same runs, scored by the solver's own convergence flag (`solver_converged`, no constraint check): "
-            "the paper's criterion for the penalty baseline is not stated.", "",
-            md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,9 @@ first when it does not exist). Every table is a pure function of the DataFrame o
 fixed float formats, a title line. A cell with no run says ``not run``; a failed run says
 ``fail (<why>)``, never a blank.
 
-* Table I — proportion of solved instances (mean of ``success``) per method × Δt over seeds 0–9.
+* Table I — proportion of converged instances (mean of ``solver_converged``, the paper's criterion)
+  per method × Δt over seeds 0–9; ``table1_success`` the same with the strict score (``success``:
+  converged and every hard constraint met to the problem tolerance).
 * Table II — task cost of seed 0 per method × Δt; a failure shows as ``fail (max_iter)``,
   ``fail (diverged)``, ``fail (error)`` or, for a solver that stopped on its own criterion
   with constraints violated beyond the problem's tolerance, ``fail (constraints 2.1e-03, cost 1.748)``.
@@ -197,28 +199,52 @@ def _error_note(n_error: int) -> str:
 
 # -- the tables ------------------------------------------------------------------------------------------
 
+#: Table I's scorings: column of a run → how the title says what it counts
+SCORINGS = {
+    "solver_converged": ("converged instances", "converged = the solver's own convergence flag, the paper's criterion "
+                         "(\"the proportion of scenarios for which the solvers converged\"; the paper notes the penalty "
+                         "baseline does not guarantee the waypoints)"),
+    "success": ("solved instances", "solved = converged and every hard constraint and the dynamics met to the "
+                "problem tolerance"),
+}
+
+
 def table1(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Sequence[float] = DTS,
-           seeds: Sequence[int] = SEEDS, problem: str = PROBLEM, any_options: bool = False) -> Table:
-    """Proportion of solved instances (mean of ``success``) per method × Δt."""
+           seeds: Sequence[int] = SEEDS, problem: str = PROBLEM, any_options: bool = False,
+           scoring: str = "solver_converged") -> Table:
+    """Proportion of instances per method × Δt that ``scoring`` counts: by default the solver's own
+    convergence (the paper's criterion), ``scoring="success"`` the strict score (constraints met too)."""
+    if scoring not in SCORINGS:
+        raise ValueError(f"scoring must be one of {list(SCORINGS)}, got {scoring!r}")
     runs, cells, n_common = _protocol_cells(df, methods, dts, seeds, problem, any_options)
     text, data = {}, []
     for m, dt, g in cells:
-        n, k = len(g), int(g["success"].sum()) if len(g) else 0
+        n = len(g)
+        k = int(g[scoring].astype(bool).sum()) if n else 0
+        n_success = int(g["success"].astype(bool).sum()) if n else 0
+        n_conv = int(g["solver_converged"].astype(bool).sum()) if n else 0
         n_err = int((g["status"] == "error").sum()) if n else 0
-        conv = float(g["solver_converged"].mean()) if n else float("nan")
         if n == 0:
             cell = NOT_RUN
         else:
             cell = fmt_rate(k / n) + (f" ({k}/{n})" if n != n_common else "") + _error_note(n_err)
         text[(m.name, _dt_key(dt))] = cell
+        nan = float("nan")
         data.append({"method": m.name, "solver": m.solver, "integrator": m.integrator, "dt": _dt_key(dt),
-                     "n_runs": n, "n_success": k, "n_error": n_err,
-                     "success_rate": k / n if n else float("nan"), "solver_converged_rate": conv, "cell": cell})
+                     "scoring": scoring, "n_runs": n, "n_converged": n_conv, "n_success": n_success, "n_error": n_err,
+                     "rate": k / n if n else nan, "success_rate": n_success / n if n else nan,
+                     "solver_converged_rate": n_conv / n if n else nan, "cell": cell})
     seeds_txt = seed_list(sorted(set(runs["seed"])) or list(seeds))
-    title = (f"Table I — {problem}: proportion of solved instances over {n_common} runs ({seeds_txt}); "
-             "solved = converged and every hard constraint and the dynamics met to the problem tolerance")
+    what, definition = SCORINGS[scoring]
+    title = f"Table I — {problem}: proportion of {what} over {n_common} runs ({seeds_txt}); {definition}"
     notes = ["`(k/n)`: a cell with a different number of runs; `[k error]`: runs that raised (status error)."]
-    return _grid("table1", title, methods, dts, text, data, notes)
+    return _grid("table1" if scoring == "solver_converged" else f"table1_{scoring}", title, methods, dts, text, data,
+                 notes)
+
+
+def table1_success(df: pd.DataFrame, **kwargs) -> Table:
+    """Table I by the strict score (converged and every hard constraint met), printed second."""
+    return table1(df, scoring="success", **kwargs)
 
 
 def table2(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Sequence[float] = DTS,
@@ -324,7 +350,7 @@ def table3_energy_residual(df: pd.DataFrame, **kwargs) -> Table:
     return table3(df, metric="energy_residual", **kwargs)
 
 
-TABLES = {"table1": table1, "table2": table2, "table3": table3, "table3_energy_residual": table3_energy_residual,
+TABLES = {"table1": table1, "table1_success": table1_success, "table2": table2, "table3": table3, "table3_energy_residual": table3_energy_residual,
           "table4_replay": table4_replay}
 
 

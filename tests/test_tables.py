@@ -67,7 +67,7 @@ def grid(tmp_path):
 
 
 def test_table1_proportions_not_run_and_errors(grid):
-    t = tables.table1(grid)
+    t = tables.table1_success(grid)
     assert [r[:2] for r in t.rows] == [["IDDP", "Euler"], ["IDDP", "Variational"], ["Croco", "Euler"], ["Croco", "RK4"]]
     assert t.header == ["Method", "integrator", "10 ms", "20 ms", "50 ms", "100 ms"]
     assert all(cell(t, "iddp_euler", dt) == "1.00" for dt in DTS)
@@ -81,6 +81,24 @@ def test_table1_proportions_not_run_and_errors(grid):
     assert data.loc[("croco_rk4", 0.1), "solver_converged_rate"] == 1.0
     assert math.isnan(data.loc[("iddp_variational", 0.02), "success_rate"])
     assert all(c for row in t.rows for c in row), "no blank cell"
+    assert "solved = converged and every hard constraint" in t.title
+
+
+def test_table1_headline_is_the_solvers_convergence(grid, tmp_path):
+    """The paper's criterion: Croco/RK4 at 100 ms converged on all 10 seeds though only 3 met the constraints."""
+    t = tables.table1(grid)
+    assert "proportion of converged instances" in t.title and "the paper's criterion" in t.title
+    assert cell(t, "croco_rk4", 0.1) == "1.00"
+    assert cell(t, "croco_euler", 0.05) == "0.80 [1 error]"  # max_iter and error do not count
+    d = t.data.set_index(["method", "dt"]).loc[("croco_rk4", 0.1)]
+    assert (d["rate"], d["n_converged"], d["n_success"], d["success_rate"]) == (1.0, 10, 3, 0.3)
+    # a run that says it converged though the strict score fails it counts here, and only here
+    df = frame(tmp_path / "conv", [make_record("iddp_euler", 0.1, s, status="max_iter", success=False, converged=s < 2)
+                                   for s in range(4)])
+    assert cell(tables.table1(df), "iddp_euler", 0.1) == "0.50"
+    assert cell(tables.table1_success(df), "iddp_euler", 0.1) == "0.00"
+    with pytest.raises(ValueError, match="scoring must be one of"):
+        tables.table1(grid, scoring="cost")
 
 
 def test_table1_uncommon_count_is_spelled_out(tmp_path):

@@ -9,10 +9,15 @@ from runners import aggregate
 
 
 def runs(rows):
-    """rows: (solver, dt, seed, success, iterations, solve time); the wall time adds 10 s of building"""
-    return pd.DataFrame([{"problem": "p", "solver": s, "integrator": "euler", "dt": dt, "seed": seed,
-                          "success": ok, "status": "converged" if ok else "max_iter", "iterations": it,
-                          "solve_time_s": w, "wall_time_s": w + 10.0} for s, dt, seed, ok, it, w in rows])
+    """rows: (solver, dt, seed, success, iterations, solve time[, solver converged]); the wall time adds
+    10 s of building; the solver converged when it succeeded unless said otherwise"""
+    out = []
+    for s, dt, seed, ok, it, w, *conv in rows:
+        conv = conv[0] if conv else ok
+        out.append({"problem": "p", "solver": s, "integrator": "euler", "dt": dt, "seed": seed, "success": ok,
+                    "solver_converged": conv, "status": "converged" if conv else "max_iter", "iterations": it,
+                    "solve_time_s": w, "wall_time_s": w + 10.0})
+    return pd.DataFrame(out)
 
 
 def test_shifted_geometric_mean():
@@ -43,6 +48,24 @@ def test_summary_counts_failures_at_the_limit():
     s2 = aggregate.summary(df, by=("solver",), shift_time_s=1).set_index("solver")
     assert s2.loc["a", "sgm_time_s"] == pytest.approx(math.sqrt(2 * 3) - 1)
     assert list(aggregate.success_rate(df, by=("solver",))["success_rate"]) == [0.5, 1.0]
+
+
+def test_summary_median_iterations_of_converged_runs_failures_apart():
+    """A penalty solver that converged in 40 iterations without meeting the constraints (strict failure)
+    shows 40, not the limit; a run that hit the limit is a count, not an iteration number."""
+    df = runs([("croco", 0.1, 0, False, 40, 1.0, True), ("croco", 0.1, 1, False, 44, 1.0, True),
+               ("croco", 0.1, 2, False, 500, 9.0, False),
+               ("iddp", 0.1, 0, True, 20, 1.0), ("iddp", 0.1, 1, True, 30, 1.0), ("iddp", 0.1, 2, True, 31, 1.0)])
+    s = aggregate.summary(df, by=("solver",), iter_limit=500, shift_iterations=1).set_index("solver")
+    c = s.loc["croco"]
+    assert (c.n_converged, c.n_not_converged, c.n_success, c.median_iterations) == (2, 1, 0, 42.0)
+    assert s.loc["iddp", "median_iterations"] == 30.0 and s.loc["iddp", "n_not_converged"] == 0
+    # strict scoring: every croco run at the limit; the paper's: the converged ones at their real count
+    assert c.sgm_iterations == pytest.approx(500)
+    conv = aggregate.summary(df, by=("solver",), iter_limit=500, shift_iterations=1, solved="solver_converged")
+    assert conv.set_index("solver").loc["croco", "sgm_iterations"] == pytest.approx((41 * 45 * 501) ** (1 / 3) - 1)
+    none = aggregate.summary(df[df["solver"] == "croco"].assign(solver_converged=False), by=("solver",))
+    assert math.isnan(none.loc[0, "median_iterations"]) and none.loc[0, "n_not_converged"] == 3
 
 
 def test_performance_profile():

@@ -37,7 +37,28 @@ def test_report_puts_failures_and_provenance(tmp_path):
                    "fail (error)", "fail (max_iter)", "not run", "## Provenance", "Total compute time",
                    "Error messages", "RuntimeError: boom", "## Failed and error runs", "figures/figure1.png"):
         assert needle in text, needle
+    # Table I: the paper's criterion first, the strict score second, both compared; Table III: power residual
+    assert text.index("proportion of converged instances") < text.index("proportion of solved instances")
+    assert text.count("Reproduced / published") == 5  # I, I strict, II, III power, III work–energy
+    assert text.index("power residual Σ_k |ΔE_m,k/Δt − P_k|") < text.index("work–energy residual Σ_k |ΔE_m,k − W_k|")
+    assert "median iterations (converged)" in text
     # a table cell is never blank
     for line in text.splitlines():
         if line.startswith("| ") and "---" not in line:
             assert "|  |" not in line and "| |" not in line, line
+
+
+def test_penalty_baseline_scored_both_ways_and_at_its_real_iteration_count(tmp_path):
+    """Croco converged on every seed in 40 iterations without meeting the waypoints: 1.00 by the paper's
+    criterion (✓ against the published 1.0 at 10 ms), 0.00 by the strict one (▼), 40 iterations, not 500."""
+    recs = [make_record("croco_euler", 0.01, s, success=False, cv=2e-2, iterations=40) for s in range(10)]
+    df = frame(tmp_path, recs)
+    text = report.build_report(df, tmp_path / "rec", protocol=tmp_path / "missing.md")
+    grids = [line for line in text.splitlines() if line.startswith("| Croco | Euler | ")]
+    assert any("1.00 / 1.0 ✓" in line for line in grids)
+    assert any("0.00 / 1.0 ▼ −1.00" in line for line in grids)
+    agg = text[text.index("## Aggregates"):text.index("## Failed")]
+    row = next(line for line in agg.splitlines() if line.startswith("| Croco"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1:7] == ["10", "10", "40", "0", "0", "0"]  # runs, converged, median it., not conv., solved, errors
+    assert cells[7] == "40.0"  # sgm iterations at the real count
