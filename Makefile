@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 STAMP   := .venv/.installed
 SHELL   := /bin/bash
 
-.PHONY: venv test run tables sweep collect regress regress-update bench gl clean
+.PHONY: venv test run tables claims sweep collect regress regress-update bench gl clean
 
 venv: $(STAMP)
 
@@ -67,6 +67,12 @@ tables: $(STAMP) gl
 	  && { $(PY) -m runners.motion_figures --paper || true; } \
 	  && $(PY) -m runners.report && cat paper/tables/table1.md; \
 	status=$$?; echo "make tables: $$(( $$(date +%s) - start )) s (experiments: $(EXPERIMENTS))"; exit $$status
+
+## make claims: the claims of §IV with their verdicts (paper/tables/claims.md) and paper/REPORT.md, from the
+## collected runs (results/runs.parquet, collected from results/records first if missing); solves nothing.
+## Rules: paper/PROTOCOL.md "Claims and verdict rules"; thresholds: configs/claims.yaml.
+claims: $(STAMP)
+	$(PY) -m runners.claims && $(PY) -m runners.report
 
 ## make sweep ARGS='...': any Hydra multirun of runners.solve, e.g.
 ##   make sweep ARGS="+experiment=table1 seed='range(20)' dt=0.01,0.025"

@@ -194,7 +194,8 @@ def claim_c1(runs: dict[str, pd.DataFrame], cfg, protocol: str) -> ClaimResult:
         state = NO
     lo, hi = wilson(k, n, float(cfg.level))
     missing = "" if complete or n == 0 else "; grid incomplete"
-    return ClaimResult("C1", protocol, combine([state]), f"{c.scoring} {k}/{n}{missing}", _fmt_iv(lo, hi), n,
+    meas = f"{c.scoring} {k}/{n}{missing}" if n else "no runs"
+    return ClaimResult("C1", protocol, combine([state]), meas, _fmt_iv(lo, hi), n,
                        {"every instance": state}, {"k": k, "n": n, "lo": lo, "hi": hi, "complete": complete})
 
 
@@ -235,7 +236,8 @@ def _pairs_result(claim: str, protocol: str, runs, pairs, metric: str, require_c
         parts[name] = cmp.state
         vals[name] = cmp
         n += cmp.n
-        meas.append(f"{name}: median {b} − {a} = {_g(cmp.median)} (n={cmp.n})")
+        meas.append(f"{name}: median {b} − {a} = {_g(cmp.median)} (n={cmp.n})" if cmp.n else
+                    f"{name}: no shared instance")
         ivs.append(_fmt_iv(cmp.lo, cmp.hi, 3) if cmp.n else "—")
     return parts, meas, ivs, n, vals
 

@@ -2,7 +2,8 @@
 
     python -m runners.report [--runs results/runs.parquet] [--records results/records] [--out paper/REPORT.md]
 
-For each of Tables I–III: the reproduced table (`runners.tables`), the published one
+It opens with the claims of §IV and their verdicts (`runners.claims`). Then, for each of
+Tables I–III: the reproduced table (`runners.tables`), the published one
 (``paper/published/``) and a comparison grid ``reproduced / published mark`` where the mark is
 
 * ``✓`` equal at the published precision (the reproduced value rounded to the published
@@ -30,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from runners import aggregate, collect, figures, records, tables
+from runners import aggregate, claims, collect, figures, records, tables
 from runners.tables import NOT_RUN, Table, fmt_sig, parse_published
 
 REPORT = records.ROOT / "paper" / "REPORT.md"
@@ -238,9 +239,23 @@ def aggregate_section(df: pd.DataFrame) -> list[str]:
 
 # -- the report --------------------------------------------------------------------------------------------
 
+def claims_section(df: pd.DataFrame, records_dir: Path, claims_config: str | Path = claims.CONFIG) -> list[str]:
+    """The claims of §IV with their verdicts (`runners.claims`), the report's opening."""
+    cfg = claims.load_config(claims_config)
+    results = claims.evaluate(df, cfg, claims.load_traces(df, records_dir, cfg))
+    counts = {v: sum(r.verdict == v for r in results)
+              for v in (claims.HOLDS, claims.PARTLY, claims.DOES_NOT_HOLD, claims.NOT_RUN)}
+    return ["## Claims", "",
+            "Each claim of §IV under each named protocol (`configs/protocol/`; C5 and C6 are other tasks, read with "
+            "their defaults). The verdict rules are in [PROTOCOL.md](PROTOCOL.md) (\"Claims and verdict rules\"), "
+            "their thresholds in `configs/claims.yaml`; `runners/claims.py` applies them to the same runs as the "
+            "tables. Verdicts: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", "",
+            claims.markdown(results, float(cfg.level)).rstrip(), ""]
+
+
 def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_RECORDS,
                  published_dir: str | Path = tables.PUBLISHED_DIR, protocol: str | Path = PROTOCOL,
-                 figure_notes: dict[str, str] | None = None) -> str:
+                 figure_notes: dict[str, str] | None = None, claims_config: str | Path = claims.CONFIG) -> str:
     records_dir = Path(records_dir)
     out = ["# Reproduction report — Implicit Differential Dynamic Programming (Jallet, Mansard, Carpentier, ICRA 2022)",
            "",
@@ -255,6 +270,7 @@ def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_REC
     out += [f"**{len(used)} runs** behind the tables and figures, {n_fail} failed, of which {n_err} with status "
             f"`error`" + (f" ({len(df) - len(used)} other records of the cache — other options or older "
                          "configurations — are not used)." if len(df) > len(used) else "."), ""]
+    out += claims_section(df, records_dir, claims_config)
     specs = (("table1", "rate", tables.fmt_rate), ("table2", "cost", tables.fmt_cost),
              ("table3", "residual_mean", fmt_sig))
     for name, value_col, diff_fmt in specs:

@@ -259,3 +259,17 @@ def test_claims_read_the_collected_records(tmp_path):
     df = collected(tmp_path, recs)
     r = [x for x in claims.evaluate(df) if x.claim == "C1" and x.protocol == "regularized"][0]
     assert r.verdict == HOLDS and r.n == 80
+
+
+def test_cli_writes_the_claims_table(tmp_path, capsys):
+    from tests.test_tables import frame as collected, make_record
+
+    recs = [make_record("iddp_euler", dt, s) for dt in DTS for s in SEEDS]
+    collected(tmp_path, recs)  # writes tmp_path/rec/*.json
+    out = tmp_path / "claims.md"
+    assert claims.main(["--records", str(tmp_path / "rec"), "--runs", str(tmp_path / "runs.parquet"),
+                        "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text == capsys.readouterr().out.split("-> ")[0]
+    assert "| C1 |" in text and "solver_converged 40/40; grid incomplete" in text  # IDDP-variational not run
+    assert "no runs" in text and "no shared instance" in text
