@@ -216,7 +216,7 @@ def claim_c2(runs: dict[str, pd.DataFrame], cfg, protocol: str) -> ClaimResult:
     ke, ne = int((~ge[c.scoring].astype(bool)).sum()), len(ge)
     euler_fails = NOT_RUN if ne == 0 else YES if ke >= 1 else NO
     parts = {"RK4 fails more as Δt grows": monotone, f"Euler fails some at {1000 * c.euler_dt:g} ms": euler_fails}
-    rk4_txt = "/".join("—" if n == 0 else f"{k}/{n}" for k, n in fails.values())
+    rk4_txt = ", ".join("—" if n == 0 else f"{k}/{n}" for k, n in fails.values())
     (k0, n0), (k1, n1) = fails[_dt_key(cfg.dts[0])], fails[_dt_key(cfg.dts[-1])]
     iv = [f"RK4 {1000 * cfg.dts[0]:g} ms {_fmt_iv(*wilson(k0, n0, float(cfg.level)))}",
           f"{1000 * cfg.dts[-1]:g} ms {_fmt_iv(*wilson(k1, n1, float(cfg.level)))}",

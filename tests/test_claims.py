@@ -109,7 +109,7 @@ def croco_grid(rk4_fails, euler_fails_100ms):
 def test_c2_monotone_and_euler_failures():
     r = result(croco_grid([3, 4, 4, 7], 2), "C2")  # the paper's Table I
     assert r.verdict == HOLDS and r.n == 80
-    assert r.measurement.startswith("RK4 failures 3/10/4/10/4/10/7/10") and "Euler at 100 ms 2/10" in r.measurement
+    assert r.measurement.startswith("RK4 failures 3/10, 4/10, 4/10, 7/10 (10, 20, 50, 100 ms)") and "Euler at 100 ms 2/10" in r.measurement
     assert result(croco_grid([3, 5, 4, 7], 2), "C2").verdict == PARTLY  # a drop 0.5 -> 0.4: not monotone
     assert result(croco_grid([3, 5, 4, 7], 2), "C2", config=cfg(**{"C2.monotone_slack": 0.1})).verdict == HOLDS
     assert result(croco_grid([4, 4, 4, 4], 2), "C2").verdict == PARTLY  # flat: not "more as Δt grows"
