@@ -2,7 +2,8 @@
 
     python -m runners.report [--runs results/runs.parquet] [--records results/records] [--out paper/REPORT.md]
 
-For each of Tables I–III: the reproduced table (`runners.tables`), the published one
+It opens with the claims of §IV and their verdicts (`runners.claims`). Then, for each of
+Tables I–III: the reproduced table (`runners.tables`), the published one
 (``paper/published/``) and a comparison grid ``reproduced / published mark`` where the mark is
 
 * ``✓`` equal at the published precision (the reproduced value rounded to the published
@@ -30,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from runners import aggregate, collect, figures, records, tables
+from runners import aggregate, claims, collect, figures, records, tables
 from runners.tables import NOT_RUN, Table, fmt_sig, parse_published
 
 REPORT = records.ROOT / "paper" / "REPORT.md"
@@ -215,27 +216,46 @@ def aggregate_section(df: pd.DataFrame) -> list[str]:
     lines = ["## Aggregates over the UR5 grid (paper rows and peers)", ""]
     if runs.empty:
         return lines + ["No UR5 grid runs."]
-    s = aggregate.summary(runs, by=("solver", "integrator"))
-    lines.append(f"Shifted geometric means (shift {aggregate.SHIFT_ITERATIONS:g} iterations, "
-                 f"{aggregate.SHIFT_TIME_S:g} s), failed runs counted at the limit ({aggregate.ITER_LIMIT} "
-                 "iterations, the slowest observed solve time); all Δt and seeds of the grid. Times are solve "
-                 "times: each plug-in times its own solve call, without transcribing the problem or loading "
-                 "compiled code; the wall time (the whole plug-in call, building included) is beside it. Medians "
-                 "are measured, failures included as they ran.")
-    lines += ["", md_table(["method", "runs", "solved", "errors", "success rate", "sgm iterations",
-                            "sgm solve time [s]", "median solve time [s]", "median wall time [s]"],
-                           [[figures.method_label(r.solver, r.integrator), str(r.n_runs), str(r.n_success),
-                             str(r.n_error), f"{r.success_rate:.2f}", f"{r.sgm_iterations:.1f}", f"{r.sgm_time_s:.3f}",
-                             f"{r.median_time_s:.3f}", f"{r.median_wall_time_s:.3f}"]
+    s = aggregate.summary(runs, by=("solver", "integrator"), solved="solver_converged")
+    lines.append("All Δt and seeds of the grid. *Converged*: the solver's own flag (the paper's criterion); "
+                 "*median iterations* over the converged runs only, the others counted apart (*not converged*); "
+                 "*solved*: the strict score (converged and every hard constraint met). Shifted geometric means "
+                 f"(shift {aggregate.SHIFT_ITERATIONS:g} iterations, {aggregate.SHIFT_TIME_S:g} s) count a run "
+                 f"that did not converge at the limit ({aggregate.ITER_LIMIT} iterations, the slowest observed "
+                 "solve time) and a converged one at its real count. Times are solve times: each plug-in times its "
+                 "own solve call, without transcribing the problem or loading compiled code; the wall time (the "
+                 "whole plug-in call, building included) is beside it. Medians of times are measured, failures "
+                 "included as they ran.")
+    lines += ["", md_table(["method", "runs", "converged", "median iterations (converged)", "not converged",
+                            "solved (strict)", "errors", "sgm iterations", "sgm solve time [s]",
+                            "median solve time [s]", "median wall time [s]"],
+                           [[figures.method_label(r.solver, r.integrator), str(r.n_runs), str(r.n_converged),
+                             "—" if math.isnan(r.median_iterations) else f"{r.median_iterations:g}",
+                             str(r.n_not_converged), str(r.n_success), str(r.n_error), f"{r.sgm_iterations:.1f}",
+                             f"{r.sgm_time_s:.3f}", f"{r.median_time_s:.3f}", f"{r.median_wall_time_s:.3f}"]
                             for r in s.itertuples()], align_right_from=1)]
     return lines
 
 
 # -- the report --------------------------------------------------------------------------------------------
 
+def claims_section(df: pd.DataFrame, records_dir: Path, claims_config: str | Path = claims.CONFIG) -> list[str]:
+    """The claims of §IV with their verdicts (`runners.claims`), the report's opening."""
+    cfg = claims.load_config(claims_config)
+    results = claims.evaluate(df, cfg, claims.load_traces(df, records_dir, cfg))
+    counts = {v: sum(r.verdict == v for r in results)
+              for v in (claims.HOLDS, claims.PARTLY, claims.DOES_NOT_HOLD, claims.NOT_RUN)}
+    return ["## Claims", "",
+            "Each claim of §IV under each named protocol (`configs/protocol/`; C5 and C6 are other tasks, read with "
+            "their defaults). The verdict rules are in [PROTOCOL.md](PROTOCOL.md) (\"Claims and verdict rules\"), "
+            "their thresholds in `configs/claims.yaml`; `runners/claims.py` applies them to the same runs as the "
+            "tables. Verdicts: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", "",
+            claims.markdown(results, float(cfg.level)).rstrip(), ""]
+
+
 def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_RECORDS,
                  published_dir: str | Path = tables.PUBLISHED_DIR, protocol: str | Path = PROTOCOL,
-                 figure_notes: dict[str, str] | None = None) -> str:
+                 figure_notes: dict[str, str] | None = None, claims_config: str | Path = claims.CONFIG) -> str:
     records_dir = Path(records_dir)
     out = ["# Reproduction report — Implicit Differential Dynamic Programming (Jallet, Mansard, Carpentier, ICRA 2022)",
            "",
@@ -250,18 +270,23 @@ def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_REC
     out += [f"**{len(used)} runs** behind the tables and figures, {n_fail} failed, of which {n_err} with status "
             f"`error`" + (f" ({len(df) - len(used)} other records of the cache — other options or older "
                          "configurations — are not used)." if len(df) > len(used) else "."), ""]
-    specs = (("table1", "success_rate", tables.fmt_rate), ("table2", "cost", tables.fmt_cost),
-             ("table3", "energy_mean", fmt_sig))
+    out += claims_section(df, records_dir, claims_config)
+    specs = (("table1", "rate", tables.fmt_rate), ("table2", "cost", tables.fmt_cost),
+             ("table3", "residual_mean", fmt_sig))
     for name, value_col, diff_fmt in specs:
         t = tables.TABLES[name](df)
         pub = tables.read_published(name, published_dir)
-        rows = comparison_rows(t, pub, value_col, diff_fmt)
-        out += [f"## {t.title.split(' — ')[0]}", "", "Reproduced:", "", tables.to_markdown(t).rstrip(), "",
-                "Published:", "", md_table(list(pub.columns), pub.values.tolist()), "",
-                f"Reproduced / published ({_mark_counts(rows)}):", "",
-                md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
+        out += [f"## {t.title.split(' — ')[0]}", ""]
+        out += _compared(t, pub, value_col, diff_fmt, show_published=True)
         if name == "table1":
-            out += _solver_converged_table(t)
+            out += ["The same runs by the strict score (converged **and** every hard constraint and the dynamics met "
+                    "to the problem tolerance, measured by the harness): a penalty solver such as Crocoddyl meets no "
+                    "hard constraint exactly, as the paper notes.", ""]
+            out += _compared(tables.table1_success(df), pub, "rate", diff_fmt, show_published=False)
+        if name == "table3":
+            out += ["Beside it, the same runs scored by the work–energy balance Σ_k |ΔE_m,k − W_k| (= Δt × the power "
+                    "residual: O(Δt), where the power residual is O(1); paper/PROTOCOL.md, \"Energy residual\"):", ""]
+            out += _compared(tables.table3_energy_residual(df), pub, value_col, diff_fmt, show_published=False)
     t4 = tables.table4_replay(df)
     out += ["## Table 4 (not in the paper): the plans replayed in MuJoCo", "",
             "The energy residual measures an integrator against itself; an independent simulator says whether a "
@@ -290,20 +315,14 @@ def used_runs(df: pd.DataFrame) -> pd.DataFrame:
     return df[df["key"].isin(keys)].reset_index(drop=True)
 
 
-def _solver_converged_table(t: Table) -> list[str]:
-    """Table I with the solvers' own convergence flag: the paper does not say how it scored the
-    penalty baseline (Croco never meets a hard constraint exactly), so both readings are shown."""
-    data = t.data.set_index(["method", "dt"])
-    rows = []
-    for m in tables.PAPER_METHODS:
-        cells = []
-        for dt in tables.DTS:
-            d = data.loc[(m.name, round(dt, 9))]
-            cells.append(NOT_RUN if d["n_runs"] == 0 else tables.fmt_rate(d["solver_converged_rate"]))
-        rows.append([m.label, m.integrator_label, *cells])
-    return ["Same runs, scored by the solver's own convergence flag (`solver_converged`, no constraint check): "
-            "the paper's criterion for the penalty baseline is not stated.", "",
-            md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
+def _compared(t: Table, pub: pd.DataFrame, value_col: str, diff_fmt, show_published: bool) -> list[str]:
+    """A reproduced table, (the published one,) and their comparison grid with its mark counts."""
+    rows = comparison_rows(t, pub, value_col, diff_fmt)
+    out = ["Reproduced:", "", tables.to_markdown(t).rstrip(), ""]
+    if show_published:
+        out += ["Published:", "", md_table(list(pub.columns), pub.values.tolist()), ""]
+    return out + [f"Reproduced / published ({_mark_counts(rows)}):", "",
+                  md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
 
 
 def main(argv: list[str] | None = None) -> int:
