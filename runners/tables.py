@@ -70,6 +70,10 @@ PAPER_METHODS = (
 )
 #: peers on the same grid (not in the paper): extra rows of the report
 PEER_METHODS = (
+    # the suite's IDDP variant (solver=iddp_feasible, PROTOCOL.md "IDDP with a feasible rollout"): same
+    # backward pass (eq. 17), feasible rollout; beside the paper's IDDP rows, which stay the paper's §II method
+    Method("iddp_feasible_euler", "IDDP, feasible rollout", "Euler", "iddp_feasible", "euler"),
+    Method("iddp_feasible_variational", "IDDP, feasible rollout", "Variational", "iddp_feasible", "variational"),
     Method("csqp_euler", "CSQP", "Euler", "csqp", "euler"),
     Method("ipopt_euler", "IPOPT", "Euler", "ipopt", "euler"),
     Method("ipopt_variational", "IPOPT", "Variational", "ipopt", "variational"),

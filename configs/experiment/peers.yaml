@@ -1,10 +1,11 @@
 # @package _global_
 # Peer solvers (not in the paper) on the Table I grid: mim-solvers CSQP (hard constraints, explicit
-# dynamics), CasADi IPOPT and FATROP on the implicit transcription. 5 methods x 4 dt x 10 seeds = 200 runs.
+# dynamics), CasADi IPOPT and FATROP on the implicit transcription, our DDP, and IDDP with a feasible rollout
+# (the suite's variant, solver=iddp_feasible). 10 methods x 4 dt x 10 seeds = 400 runs.
 defaults:
   - table1
 
 hydra:
   sweeper:
     params:
-      method: csqp_euler,ipopt_euler,ipopt_variational,fatrop_euler,fatrop_variational,ddp_euler,ddp_rk4,ddp_variational
+      method: iddp_feasible_euler,iddp_feasible_variational,csqp_euler,ipopt_euler,ipopt_variational,fatrop_euler,fatrop_variational,ddp_euler,ddp_rk4,ddp_variational
