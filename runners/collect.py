@@ -53,7 +53,7 @@ def record_row(rec: dict) -> dict:
     row = {"key": rec["key"], "config_key": config_key(cfg), "run_name": rec["run_name"]}
     row.update({c: cfg[c] for c in CONFIG_COLUMNS})
     row.update({c: rec.get(c) for c in METRIC_COLUMNS})  # older records may lack newer metrics
-    row["n_trace"] = len(rec["trace"])
+    row["n_trace"] = len(rec["trace"]) or int(rec.get("trace_omitted", 0))  # a frozen record (runners.reference) drops its trace
     row["message"] = rec["message"]
     row.update({c: prov.get(c) for c in PROVENANCE_COLUMNS})
     for term, err in sorted(rec["constraint_errors"].items()):

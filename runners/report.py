@@ -23,9 +23,7 @@ import argparse
 import hashlib
 import json
 import math
-import platform
 import sys
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -124,17 +122,17 @@ def _duration(seconds: float) -> str:
 
 def provenance_section(df: pd.DataFrame, records_dir: Path) -> list[str]:
     lines = ["## Provenance", ""]
-    cur_sha, cur_ver = records.git_sha(), records.code_version()
-    lines.append(f"* Report generated {datetime.now(timezone.utc).isoformat(timespec='seconds')} on "
-                 f"`{platform.node()}`; working tree: git `{cur_sha or 'unknown'}`, source hash `{cur_ver}`.")
+    # a pure function of the records (no generation time, host or working tree): the same records give the
+    # same report, which is what `python -m runners.reference report` + `git diff --exit-code paper/` checks
+    lines.append("* Generated from the records below; `results/reference/` holds them (`python -m runners.reference`).")
     if df.empty:
         return lines + ["* No records."]
     versions = (df.groupby(["code_version", "git_sha"], dropna=False).agg(n=("key", "size"), first=("date", "min"),
                                                                            last=("date", "max")).reset_index())
-    lines += ["", "Code versions of the records (source hash of `problems/ integrators/ solvers/ runners/`; "
-              "records of another source hash than the working tree's are from older code):", ""]
+    lines += ["", "Code versions of the records (source hash of `problems/ integrators/ solvers/ runners/` when "
+              "each run was made):", ""]
     lines.append(md_table(["source hash", "git SHA", "records", "first", "last"],
-                          [[f"`{r.code_version}`" + (" (current)" if r.code_version == cur_ver else ""),
+                          [[f"`{r.code_version}`",
                             f"`{r.git_sha}`", str(r.n), str(r.first), str(r.last)] for r in versions.itertuples()],
                           align_right_from=5))
     machines = df.groupby(["hostname", "cpu"], dropna=False).size().reset_index(name="n")
@@ -325,6 +323,17 @@ def _compared(t: Table, pub: pd.DataFrame, value_col: str, diff_fmt, show_publis
                   md_table(["Method", "integrator", *[tables.dt_label(d) for d in tables.DTS]], rows), ""]
 
 
+def figure_notes(df: pd.DataFrame) -> dict[str, str]:
+    """One line per trace figure: how its run ended, from the collected runs."""
+    notes = {}
+    for spec in figures.TRACE_FIGURES:
+        run = figures.select_run(df, spec)
+        notes[spec.name] = "not run" if run is None else (
+            ("solved" if bool(run["success"]) else f"fail ({run['status']})")
+            + f" in {int(run['iterations'])} iterations, {figures.solve_and_wall(run)}")
+    return notes
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m runners.report", description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", default=str(collect.DEFAULT_OUT))
@@ -332,13 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(REPORT))
     args = ap.parse_args(argv)
     df = tables.load_runs(args.runs, args.records)
-    notes = {}
-    for spec in figures.TRACE_FIGURES:
-        run = figures.select_run(df, spec)
-        notes[spec.name] = "not run" if run is None else (
-            ("solved" if bool(run["success"]) else f"fail ({run['status']})")
-            + f" in {int(run['iterations'])} iterations, {figures.solve_and_wall(run)}")
-    text = build_report(df, args.records, figure_notes=notes)
+    text = build_report(df, args.records, figure_notes=figure_notes(df))
     records._atomic_write(Path(args.out), lambda f: f.write(text.encode()))
     print(f"-> {args.out} ({len(df)} runs)")
     return 0
