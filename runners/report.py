@@ -1,6 +1,7 @@
 """``paper/REPORT.md``: reproduced tables beside the published ones, with provenance.
 
     python -m runners.report [--runs results/runs.parquet] [--records results/records] [--out paper/REPORT.md]
+    python -m runners.report --from results/reference      # the committed report, from the committed runs alone
 
 It opens with the claims of §IV and their verdicts (`runners.claims`). Then, for each of
 Tables I–III: the reproduced table (`runners.tables`), the published one
@@ -15,7 +16,9 @@ Tables I–III: the reproduced table (`runners.tables`), the published one
 Then the figures, per-method aggregates over the UR5 grid (peers included), the failed and
 error runs, the protocol in force (``paper/PROTOCOL.md`` and the resolved options of every
 method), and provenance: code version (git SHA + source hash) of the records, machine,
-package versions, dates and total compute time.
+package versions, dates and total compute time. A report of other runs than the committed
+reference (``results/reference/``, `runners.reference`) adds "This machine vs the reference runs"
+(`runners.agreement`): same status, same iterations, same cost per method × Δt.
 """
 from __future__ import annotations
 
@@ -29,11 +32,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from runners import aggregate, claims, collect, figures, records, tables
+from runners import agreement, aggregate, claims, collect, figures, records, tables
 from runners.tables import NOT_RUN, Table, fmt_sig, parse_published
 
 REPORT = records.ROOT / "paper" / "REPORT.md"
 PROTOCOL = records.ROOT / "paper" / "PROTOCOL.md"
+#: the committed reference runs (runners/reference.py); a report of other runs compares itself with them
+REFERENCE_RECORDS = records.ROOT / "results" / "reference" / "records"
 
 
 # -- comparison (pure) ---------------------------------------------------------------------------------
@@ -253,7 +258,9 @@ def claims_section(df: pd.DataFrame, records_dir: Path, claims_config: str | Pat
 
 def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_RECORDS,
                  published_dir: str | Path = tables.PUBLISHED_DIR, protocol: str | Path = PROTOCOL,
-                 figure_notes: dict[str, str] | None = None, claims_config: str | Path = claims.CONFIG) -> str:
+                 figure_notes: dict[str, str] | None = None, claims_config: str | Path = claims.CONFIG,
+                 reference: pd.DataFrame | None = None) -> str:
+    """``reference``: the committed reference runs; when given, a section compares these runs with them."""
     records_dir = Path(records_dir)
     out = ["# Reproduction report — Implicit Differential Dynamic Programming (Jallet, Mansard, Carpentier, ICRA 2022)",
            "",
@@ -299,6 +306,8 @@ def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_REC
     out += ["![Convergence profile](figures/convergence_profile.png)", "",
             "*Convergence and performance profiles of the UR5 grid* (paper rows solid, peers dashed).", ""]
     out += aggregate_section(used) + [""]
+    if reference is not None:
+        out += agreement.section(df, reference)
     out += failures_section(used) + [""]
     out += protocol_section(used, records_dir, Path(protocol)) + [""]
     out += provenance_section(used, records_dir) + [""]
@@ -339,9 +348,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", default=str(collect.DEFAULT_OUT))
     ap.add_argument("--records", default=str(collect.DEFAULT_RECORDS))
     ap.add_argument("--out", default=str(REPORT))
+    ap.add_argument("--from", dest="from_reference", metavar="DIR", default=None,
+                    help="regenerate from a reference directory (results/reference) alone, solving nothing")
     args = ap.parse_args(argv)
+    if args.from_reference is not None:
+        from runners import reference
+
+        n = reference.regenerate(args.from_reference, report_out=args.out)
+        print(f"-> {args.out} ({n} runs, from {args.from_reference})")
+        return 0
     df = tables.load_runs(args.runs, args.records)
-    text = build_report(df, args.records, figure_notes=figure_notes(df))
+    ref_dir = REFERENCE_RECORDS
+    ref = collect.load_records(ref_dir) if ref_dir.is_dir() and Path(args.records).resolve() != ref_dir.resolve() else None
+    text = build_report(df, args.records, figure_notes=figure_notes(df), reference=ref)
     records._atomic_write(Path(args.out), lambda f: f.write(text.encode()))
     print(f"-> {args.out} ({len(df)} runs)")
     return 0
