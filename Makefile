@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 STAMP   := .venv/.installed
 SHELL   := /bin/bash
 
-.PHONY: venv test run tables claims sweep collect regress regress-update bench gl clean
+.PHONY: venv test run tables claims report sweep collect regress regress-update bench gl clean
 
 venv: $(STAMP)
 
@@ -68,11 +68,26 @@ tables: $(STAMP) gl
 	  && $(PY) -m runners.report && cat paper/tables/table1.md; \
 	status=$$?; echo "make tables: $$(( $$(date +%s) - start )) s (experiments: $(EXPERIMENTS))"; exit $$status
 
-## make claims: the claims of §IV with their verdicts (paper/tables/claims.md) and paper/REPORT.md, from the
-## collected runs (results/runs.parquet, collected from results/records first if missing); solves nothing.
+## make claims: the claims of §IV over CLAIMS_SEEDS (START:STOP, default 0:100): runs what is not cached
+## (+experiment=claims: the Table I grid under every protocol; figure1, figure2 for C5, C6), then writes
+## paper/tables/claims_seeds_START-STOP.md with intervals from that many instances. ARGS='...' is passed to the sweeps.
 ## Rules: paper/PROTOCOL.md "Claims and verdict rules"; thresholds: configs/claims.yaml.
+CLAIMS_SEEDS ?= 0:100
 claims: $(STAMP)
-	$(PY) -m runners.claims && $(PY) -m runners.report
+	@start=$$(date +%s); first=$${CLAIMS_SEEDS%%:*}; stop=$${CLAIMS_SEEDS##*:}; \
+	for e in figure1 figure2; do \
+	  $(PY) -m runners.manifest check $$e $(ARGS) || $(PY) -m runners.solve -m +experiment=$$e $(ARGS) || exit $$?; \
+	done; \
+	$(PY) -m runners.solve -m +experiment=claims "seed=range($$first,$$stop)" $(ARGS) \
+	  || echo "[warning] the claims sweep stopped (exit $$?): its missing runs count as 'not run'"; \
+	$(PY) -m runners.collect && $(PY) -m runners.claims --seeds $(CLAIMS_SEEDS) \
+	  --out paper/tables/claims_seeds_$$first-$$stop.md; \
+	status=$$?; echo "make claims: $$(( $$(date +%s) - start )) s (seeds $(CLAIMS_SEEDS))"; exit $$status
+
+## make report: the claims table (paper/tables/claims.md, the paper's seeds) and paper/REPORT.md from the
+## collected runs, solving nothing; `python -m runners.reference report` does the same from results/reference/.
+report: $(STAMP)
+	$(PY) -m runners.collect && $(PY) -m runners.claims && $(PY) -m runners.report
 
 ## make sweep ARGS='...': any Hydra multirun of runners.solve, e.g.
 ##   make sweep ARGS="+experiment=table1 seed='range(20)' dt=0.01,0.025"

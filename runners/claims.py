@@ -363,8 +363,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--records", default=str(collect.DEFAULT_RECORDS))
     ap.add_argument("--config", default=str(CONFIG))
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--seeds", default=None, metavar="START:STOP",
+                    help="judge the claims on START <= seed < STOP instead of the config's `seeds`")
     args = ap.parse_args(argv)
     cfg = load_config(args.config)
+    if args.seeds is not None:
+        try:
+            start, stop = (int(v) for v in args.seeds.split(":"))
+        except ValueError:
+            print(f"--seeds must be START:STOP with integers, got {args.seeds!r}", file=sys.stderr)
+            return 2
+        if not 0 <= start < stop:
+            print(f"--seeds needs 0 <= START < STOP, got {args.seeds!r}", file=sys.stderr)
+            return 2
+        cfg.seeds.start, cfg.seeds.stop = start, stop
     df = tables.load_runs(args.runs, args.records)
     text = markdown(evaluate(df, cfg, load_traces(df, args.records, cfg)), float(cfg.level))
     records._atomic_write(Path(args.out), lambda f: f.write(text.encode()))
