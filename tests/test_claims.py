@@ -273,3 +273,18 @@ def test_cli_writes_the_claims_table(tmp_path, capsys):
     assert text == capsys.readouterr().out.split("-> ")[0]
     assert "| C1 |" in text and "solver_converged 40/40; grid incomplete" in text  # IDDP-variational not run
     assert "no runs" in text and "no shared instance" in text
+
+
+def test_cli_seed_set_is_checked(tmp_path):
+    """`--seeds` is START:STOP with 0 <= START < STOP; anything else exits 2 naming the flag."""
+    import contextlib
+    import io
+
+    from runners import claims as claims_cli
+
+    for bad in ("5:3", "a:b", "3"):
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            assert claims_cli.main(["--seeds", bad, "--records", str(tmp_path), "--runs", str(tmp_path / "x.parquet"),
+                                    "--out", str(tmp_path / "c.md")]) == 2
+        assert "--seeds" in err.getvalue()

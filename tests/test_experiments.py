@@ -132,7 +132,8 @@ def test_user_overrides_replace_the_experiment_grid():
     assert progress.sweep_size(t1, ["seed=range(20)", "dt=0.01,0.03"]) == 4 * 20 * 2
     assert progress.sweep_size(t1, ["+experiment=table1", "solver.max_iter=3"]) == 160
     assert progress.sweep_size(_params("quick"), []) == 16
-    assert progress.sweep_size(_params("peers"), []) == 8 * 4 * 10  # 8 peer methods x 4 dt x 10 seeds
+    assert progress.sweep_size(_params("peers"), []) == 10 * 4 * 10  # 10 peer methods x 4 dt x 10 seeds
+    assert progress.sweep_size(_params("claims"), ["seed=range(0,5)"]) == 3 * 4 * 4 * 5  # protocols x methods x dt
     assert progress.sweep_size({}, ["seed=0,1", "dt=0.1"]) == 2
 
 
