@@ -74,7 +74,7 @@ tables: $(STAMP) gl
 ## Rules: paper/PROTOCOL.md "Claims and verdict rules"; thresholds: configs/claims.yaml.
 CLAIMS_SEEDS ?= 0:100
 claims: $(STAMP)
-	@start=$$(date +%s); first=$${CLAIMS_SEEDS%%:*}; stop=$${CLAIMS_SEEDS##*:}; \
+	@start=$$(date +%s); seeds=$(CLAIMS_SEEDS); first=$${seeds%%:*}; stop=$${seeds##*:}; \
 	for e in figure1 figure2; do \
 	  $(PY) -m runners.manifest check $$e $(ARGS) || $(PY) -m runners.solve -m +experiment=$$e $(ARGS) || exit $$?; \
 	done; \
