@@ -50,7 +50,7 @@ def freeze(records_dir: str | Path = collect.DEFAULT_RECORDS, out_dir: str | Pat
     dst.mkdir(parents=True)
     for key in df["key"]:
         rec = json.loads((records_dir / f"{key}.json").read_text())
-        text = json.dumps(slim(rec, key in keep), sort_keys=True, indent=1)
+        text = json.dumps(slim(rec, key in keep), sort_keys=True)  # one line a record: ~2 kB
         (dst / f"{key}.json").write_text(text + "\n")
     return len(df)
 
