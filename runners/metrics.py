@@ -9,7 +9,8 @@ costs — whatever the solver used internally) and measures on ``(xs, us)``:
 * ``max_constraint_violation``: the largest of those (0 when there are none);
 * ``max_dynamics_defect``: ``max |F(x_k, u_k, x_{k+1})|`` over the dynamics rows;
 * ``initial_state_defect``: ``|x_0 ⊖ x̄_0|∞`` (a trajectory must start at the initial state);
-* ``power_residual``: ``Σ_k |ΔE_m,k/Δt − P_k|``, ``P_k = ⟨B u_k, (q_{k+1} ⊖ q_k)/Δt⟩``: the paper's
+* ``power_residual``: ``Σ_k |ΔE_m,k/Δt − P_k|``, ``P_k = ⟨B u_k, (q_{k+1} ⊖ q_k)/Δt⟩``, for the
+  variational integrators with their own discrete energy (`variational_energy_defects`): the paper's
   "residual between the instantaneous mechanical power dE_m/dt and the control power ⟨u, q̇⟩" (§IV,
   Table III) summed over the nodes. A one-step defect of order Δt² divided by Δt, summed over
   N = T/Δt nodes: O(1) in Δt (a Riemann sum of the integrator's leading defect coefficient);
@@ -74,6 +75,41 @@ def work_energy_defects(robot, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
     return np.diff(energies)[:len(us)] - work
 
 
+#: integrators whose own discrete energy the power residual uses (integrators/variational.py)
+VARIATIONAL = ("variational", "variational_constrained")
+
+
+def variational_energy_defects(robot, xs: np.ndarray, us: np.ndarray, dt: float) -> np.ndarray:
+    """Per node ``k = 0 … N−1``: ``E_d(q_k, q_{k+1}) − E_d(q_{k−1}, q_k) − ⟨B u_k, (q_{k+1} ⊖ q_{k−1})/2⟩``.
+
+    ``E_d(q_a, q_b) = ½[T(q_a, ξ/Δt) + T(q_b, ξ/Δt)] + ½[V(q_a) + V(q_b)]``, ``ξ = q_b ⊖ q_a``, is
+    ``−∂L_d/∂Δt`` of the trapezoidal discrete Lagrangian of the variational integrator (eq. 28): the
+    scheme's own energy of interval ``(q_a, q_b)``. Its forced DEL (eq. 29–30) applies ``Δt B u_k`` at
+    node ``k``, which works over half of each adjacent interval. ``q_{−1} = q_0 ⊕ (−Δt v_0)`` (the state
+    holds the backward velocity). Contact impulses are not counted: on fixed feet they do no work to
+    first order. All NaN if the trajectory is not finite.
+    """
+    xs, us = np.asarray(xs, float), np.asarray(us, float)
+    model, nq, nv = robot.model, robot.nq, robot.nv
+    if not (np.isfinite(xs).all() and np.isfinite(us).all()):
+        return np.full(len(us), math.nan)
+    data = model.createData()
+    qs = xs[:, :nq]
+    q_prev = pin.integrate(model, qs[0], -dt * xs[0, nq:nq + nv])
+    qs = np.vstack([q_prev, qs])  # qs[j] = q_{j−1}
+
+    def energy(qa, qb):
+        v = pin.difference(model, qa, qb) / dt
+        kinetic = pin.computeKineticEnergy(model, data, qa, v) + pin.computeKineticEnergy(model, data, qb, v)
+        potential = pin.computePotentialEnergy(model, data, qa) + pin.computePotentialEnergy(model, data, qb)
+        return 0.5 * (kinetic + potential)
+
+    E = np.array([energy(qs[j], qs[j + 1]) for j in range(len(us) + 1)])  # E[j] = E_{j−½}
+    work = np.array([float((robot.B @ us[k]) @ pin.difference(model, qs[k], qs[k + 2])) / 2
+                     for k in range(len(us))])
+    return np.diff(E) - work
+
+
 def _sum_abs(d: np.ndarray) -> float:
     return math.nan if np.isnan(d).any() else float(np.sum(np.abs(d)))
 
@@ -111,7 +147,9 @@ def evaluate(spec, integrator, dt: float, result) -> dict:
     dyn = _absmax(values.c[:, :ocp.n_dynamics])
     x0_defect = _absmax(ocp.space.difference(ocp.x0, xs[0]))
     cost = values.total_cost
-    defects = work_energy_defects(robot, xs, us)  # one energy evaluation serves both residuals
+    defects = work_energy_defects(robot, xs, us)
+    # the paper's power residual with each scheme's own energy: the variational integrator's is E_d
+    power = (variational_energy_defects(robot, xs, us, float(dt)) if integrator.name in VARIATIONAL else defects)
     tol = float(spec.tolerance)
     success = bool(result.solver_converged and math.isfinite(cost)
                    and max_violation <= tol and dyn <= tol and x0_defect <= tol)
@@ -123,7 +161,7 @@ def evaluate(spec, integrator, dt: float, result) -> dict:
         "max_dynamics_defect": float(dyn),
         "initial_state_defect": float(x0_defect),
         "energy_residual": _sum_abs(defects),
-        "power_residual": _sum_abs(defects / float(dt)),
+        "power_residual": _sum_abs(power / float(dt)),
         "final_joint_speed": _absmax(xs[-1, robot.nq:robot.nq + robot.nv]),
         "N": N,
     }

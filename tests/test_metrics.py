@@ -298,3 +298,67 @@ def test_ur5_at_rest_with_gravity_compensation():
     wp = np.array(spec.info["waypoints"])
     assert m["constraint_errors"]["waypoint_0"] == pytest.approx(np.max(np.abs(p - wp[0])), rel=1e-9)
     assert m["max_constraint_violation"] > 1e-2 and m["success"] is False
+
+
+# -- the variational integrator measured with its own discrete energy ------------------------------------
+
+def _free_rotor(inertia=0.7):
+    """One revolute joint about y, no gravity: E = ½ I θ̇², M constant."""
+    model = pin.Model()
+    j = model.addJoint(0, pin.JointModelRY(), pin.SE3.Identity(), "hinge")
+    model.appendBodyToJoint(j, pin.Inertia(1.0, np.zeros(3), np.diag([1.0, inertia, 1.0])), pin.SE3.Identity())
+    model.gravity.linear = np.zeros(3)
+    data = model.createData()
+
+    def energy(q, v):
+        return float(pin.computeKineticEnergy(model, data, q, v))
+
+    return SimpleNamespace(model=model, nq=1, nv=1, B=np.array([[1.0]]), mechanical_energy=energy), inertia
+
+
+def test_variational_energy_balance_is_exact_on_a_free_rotor():
+    """The forced DEL of a free rotor is I(θ_{k+1} − 2θ_k + θ_{k−1})/Δt² = u_k. Its discrete energy
+    E_d = ½ I v_{k+1}² changes by exactly ⟨u_k, (θ_{k+1} − θ_{k−1})/2⟩ (zero residual to round-off),
+    whereas E(q_k, v_k) with the work ⟨u_k, θ_{k+1} − θ_k⟩ misses by ½ I Δt² a_k² per node
+    (a_k = u_k/I), which the continuous-energy power residual sums as Σ ½ I Δt a_k²."""
+    from runners.metrics import VARIATIONAL, variational_energy_defects, work_energy_defects
+
+    assert "variational" in VARIATIONAL
+    robot, I = _free_rotor()
+    rng = np.random.default_rng(1)
+    dt, N = 0.05, 20
+    u = rng.uniform(-2.0, 2.0, N)
+    theta, v = [0.3], [0.8]  # v_0: the backward velocity of the initial state
+    for k in range(N):
+        v.append(v[-1] + dt * u[k] / I)
+        theta.append(theta[-1] + dt * v[-1])
+    xs = np.column_stack([theta, v])
+    d = variational_energy_defects(robot, xs, u[:, None], dt)
+    scale = max(abs(robot.mechanical_energy(np.array([0.0]), np.array([x]))) for x in v)
+    assert np.max(np.abs(d)) <= 50 * N * np.finfo(float).eps * scale
+    cont = np.abs(work_energy_defects(robot, xs, u[:, None])) / dt
+    np.testing.assert_allclose(cont, 0.5 * I * dt * (u / I) ** 2, rtol=1e-9)
+
+
+def test_variational_power_residual_vanishes_as_dt_with_its_own_energy():
+    """Double pendulum (acrobot, elbow torque 0.02 sin 3t, 1 s from a 0.4 rad swing) simulated with the
+    variational integrator: with the scheme's own energy the power residual is O(Δt) (a node defect
+    O(Δt³), e.g. ¼ k Δt² a_k (q_{k+1} − q_{k−1}) for a linear spring, over N = T/Δt nodes, divided by Δt):
+    halving Δt halves it (measured 0.504, 0.501, 0.495 from 10 ms to 1.25 ms); with E(q_k, v_k) it stays
+    O(1) (3.41 → 3.44)."""
+    from integrators.simulate import simulate
+    from integrators.variational import VariationalIntegrator
+    from runners.metrics import variational_energy_defects, work_energy_defects
+
+    robot = Robot("double_pendulum", actuated=[1])
+    out = {}
+    for dt in (0.005, 0.0025):
+        t = dt * np.arange(round(1.0 / dt))
+        us = (0.02 * np.sin(3 * t))[:, None]
+        xs = simulate(robot, VariationalIntegrator(), np.array([np.pi + 0.4, -0.3, 0.0, 0.0]), us, dt,
+                      raise_on_failure=True).xs
+        out[dt] = (np.abs(variational_energy_defects(robot, xs, us, dt)).sum() / dt,
+                   np.abs(work_energy_defects(robot, xs, us)).sum() / dt)
+    own, cont = out[0.0025][0] / out[0.005][0], out[0.0025][1] / out[0.005][1]
+    assert 0.4 < own < 0.6, out
+    assert 0.9 < cont < 1.1, out
