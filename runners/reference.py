@@ -56,7 +56,7 @@ def freeze(records_dir: str | Path = collect.DEFAULT_RECORDS, out_dir: str | Pat
 
 
 def regenerate(ref_dir: str | Path = REFERENCE, tables_dir: str | Path = tables.TABLES_DIR,
-               report_out: str | Path = report.REPORT) -> int:
+               report_out: str | Path = report.REPORT, protocol: str | Path = report.PROTOCOL) -> int:
     """``paper/`` tables, claims and report from ``ref_dir/records`` alone. Returns the run count."""
     recs = Path(ref_dir) / "records"
     if not recs.is_dir():
@@ -71,7 +71,7 @@ def regenerate(ref_dir: str | Path = REFERENCE, tables_dir: str | Path = tables.
     for seeds, out in ((ROBUSTNESS_SEEDS, Path(tables_dir) / ROBUSTNESS_OUT.name),
                        (ROBUSTNESS_HELDOUT_SEEDS, Path(tables_dir) / ROBUSTNESS_HELDOUT_OUT.name)):
         out.write_text(robustness.markdown(robustness.summarize(recs_list, protocols, range(*seeds))))
-    Path(report_out).write_text(report.build_report(df, recs, figure_notes=report.figure_notes(df)))
+    Path(report_out).write_text(report.build_report(df, recs, protocol=protocol, figure_notes=report.figure_notes(df)))
     return len(df)
 
 

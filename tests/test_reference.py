@@ -41,20 +41,35 @@ def test_freeze_drops_traces_but_keeps_what_the_report_reads(tmp_path):
     assert claims.load_traces(b, frozen).keys() == {c6["key"]}
 
 
+def _committed_tree(dst):
+    """``paper/`` and ``results/reference/`` as committed (HEAD), so that a user's own `make tables` or
+    `freeze` in the working tree does not make this test fail; the working tree outside a git checkout."""
+    root = records.ROOT
+    if (root / ".git").exists() and shutil.which("git"):
+        archive = subprocess.run(["git", "archive", "HEAD", "paper", "results/reference"], cwd=root,
+                                 capture_output=True, check=True).stdout
+        dst.mkdir(parents=True, exist_ok=True)
+        subprocess.run(["tar", "-x", "-C", str(dst)], input=archive, check=True)
+    else:
+        shutil.copytree(root / "paper", dst / "paper")
+        shutil.copytree(REF, dst / "results" / "reference")
+    return dst / "paper", dst / "results" / "reference"
+
+
 def test_committed_report_is_what_the_committed_runs_give(tmp_path):
-    """`python -m runners.reference report` on a copy of the repository's paper/ rewrites REPORT.md, the
-    tables and the claims byte for byte: the report can be audited from a checkout."""
-    assert (REF / "records").is_dir() and any((REF / "records").glob("*.json")), \
+    """`python -m runners.reference report` on the committed runs rewrites the committed REPORT.md, tables
+    and claims byte for byte: the report can be audited from a checkout."""
+    committed, ref = _committed_tree(tmp_path / "committed")
+    assert (ref / "records").is_dir() and any((ref / "records").glob("*.json")), \
         "results/reference/records is missing: run `python -m runners.reference freeze` and commit it"
     out = tmp_path / "paper"
-    shutil.copytree(records.ROOT / "paper", out)
-    n = reference.regenerate(REF, out / "tables", out / "REPORT.md")
+    shutil.copytree(committed, out)
+    n = reference.regenerate(ref, out / "tables", out / "REPORT.md", protocol=committed / "PROTOCOL.md")
     assert n > 0
     for rel in ("REPORT.md", "tables/claims.md", "tables/table1.md", "tables/table2.md", "tables/table3.md",
                 "tables/robustness.md", "tables/robustness_heldout.md"):
-        committed = (records.ROOT / "paper" / rel).read_text()
-        assert (out / rel).read_text() == committed, f"paper/{rel} is not what results/reference gives: " \
-                                                     "run `python -m runners.reference report` and commit"
+        assert (out / rel).read_text() == (committed / rel).read_text(), \
+            f"paper/{rel} is not what results/reference gives: run `python -m runners.reference report` and commit"
 
 
 def test_cli_refuses_a_missing_reference(tmp_path):
