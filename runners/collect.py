@@ -81,7 +81,12 @@ def replay_columns(replay: dict | None) -> dict:
 
 def load_records(records_dir: str | Path = DEFAULT_RECORDS, latest_only: bool = True) -> pd.DataFrame:
     """All ``*.json`` records of ``records_dir`` as a typed DataFrame, sorted by config."""
-    rows = [record_row(records.read_record(p)) for p in sorted(Path(records_dir).glob("*.json"))]
+    return records_frame(records.read_records(records_dir), latest_only)
+
+
+def records_frame(recs: list[dict], latest_only: bool = True) -> pd.DataFrame:
+    """`load_records` of records already read."""
+    rows = [record_row(r) for r in recs]
     df = pd.DataFrame(rows, columns=None if rows else list(COLUMNS))
     for col in COLUMNS:
         if col not in df:

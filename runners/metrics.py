@@ -93,16 +93,13 @@ def variational_energy_defects(robot, xs: np.ndarray, us: np.ndarray, dt: float)
     model, nq, nv = robot.model, robot.nq, robot.nv
     if not (np.isfinite(xs).all() and np.isfinite(us).all()):
         return np.full(len(us), math.nan)
-    data = model.createData()
     qs = xs[:, :nq]
     q_prev = pin.integrate(model, qs[0], -dt * xs[0, nq:nq + nv])
     qs = np.vstack([q_prev, qs])  # qs[j] = q_{j−1}
 
-    def energy(qa, qb):
+    def energy(qa, qb):  # E_d = ½[E_m(q_a, v) + E_m(q_b, v)], one interval velocity v = ξ/Δt at both ends
         v = pin.difference(model, qa, qb) / dt
-        kinetic = pin.computeKineticEnergy(model, data, qa, v) + pin.computeKineticEnergy(model, data, qb, v)
-        potential = pin.computePotentialEnergy(model, data, qa) + pin.computePotentialEnergy(model, data, qb)
-        return 0.5 * (kinetic + potential)
+        return 0.5 * (robot.mechanical_energy(qa, v) + robot.mechanical_energy(qb, v))
 
     E = np.array([energy(qs[j], qs[j + 1]) for j in range(len(us) + 1)])  # E[j] = E_{j−½}
     work = np.array([float((robot.B @ us[k]) @ pin.difference(model, qs[k], qs[k + 2])) / 2
@@ -119,15 +116,22 @@ def energy_residual(robot, xs: np.ndarray, us: np.ndarray) -> float:
     return _sum_abs(work_energy_defects(robot, xs, us))
 
 
-def power_residual(robot, xs: np.ndarray, us: np.ndarray, dt: float) -> float:
-    """``Σ_k |ΔE_m,k/Δt − P_k|`` with ``P_k = ⟨B u_k, (q_{k+1} ⊖ q_k)/Δt⟩`` (paper §IV, Table III).
+def power_residual(robot, xs: np.ndarray, us: np.ndarray, dt: float, integrator: str = "") -> float:
+    """``Σ_k |ΔE_m,k/Δt − P_k|`` with ``P_k = ⟨B u_k, (q_{k+1} ⊖ q_k)/Δt⟩`` (paper §IV, Table III);
+    for an ``integrator`` in `VARIATIONAL`, with that scheme's own energy (`variational_energy_defects`).
 
     Summed, not averaged, over the nodes: the mean over intervals (``/N``) and the Δt-weighted sum
     (``×Δt``, which is `energy_residual`) would both be O(Δt), whereas the paper's values are flat in Δt.
     """
+    return _power(robot, xs, us, dt, integrator, work_energy_defects(robot, xs, us))
+
+
+def _power(robot, xs, us, dt: float, integrator: str, work_energy: np.ndarray) -> float:
+    """`power_residual`, reusing the work–energy defects when the integrator's own energy is E_m."""
     if not dt > 0:
         raise ValueError(f"dt must be > 0, got {dt}")
-    return _sum_abs(work_energy_defects(robot, xs, us) / dt)
+    defects = variational_energy_defects(robot, xs, us, dt) if integrator in VARIATIONAL else work_energy
+    return _sum_abs(defects / dt)
 
 
 def evaluate(spec, integrator, dt: float, result) -> dict:
@@ -148,8 +152,6 @@ def evaluate(spec, integrator, dt: float, result) -> dict:
     x0_defect = _absmax(ocp.space.difference(ocp.x0, xs[0]))
     cost = values.total_cost
     defects = work_energy_defects(robot, xs, us)
-    # the paper's power residual with each scheme's own energy: the variational integrator's is E_d
-    power = (variational_energy_defects(robot, xs, us, float(dt)) if integrator.name in VARIATIONAL else defects)
     tol = float(spec.tolerance)
     success = bool(result.solver_converged and math.isfinite(cost)
                    and max_violation <= tol and dyn <= tol and x0_defect <= tol)
@@ -161,7 +163,7 @@ def evaluate(spec, integrator, dt: float, result) -> dict:
         "max_dynamics_defect": float(dyn),
         "initial_state_defect": float(x0_defect),
         "energy_residual": _sum_abs(defects),
-        "power_residual": _sum_abs(power / float(dt)),
+        "power_residual": _power(robot, xs, us, float(dt), integrator.name, defects),
         "final_joint_speed": _absmax(xs[-1, robot.nq:robot.nq + robot.nv]),
         "N": N,
     }

@@ -192,6 +192,11 @@ def read_record(path: str | os.PathLike) -> dict:
     return validate_record(record, source=str(path))
 
 
+def read_records(records_dir: str | os.PathLike) -> list[dict]:
+    """Every ``*.json`` record of ``records_dir``, validated, in file-name order."""
+    return [read_record(p) for p in sorted(Path(records_dir).glob("*.json"))]
+
+
 # -- keys, names, provenance --------------------------------------------------------------------
 
 def _git_dir(root: Path) -> Path | None:

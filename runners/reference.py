@@ -61,12 +61,12 @@ def regenerate(ref_dir: str | Path = REFERENCE, tables_dir: str | Path = tables.
     recs = Path(ref_dir) / "records"
     if not recs.is_dir():
         raise FileNotFoundError(f"{recs} does not exist: run `python -m runners.reference freeze` first")
-    df = collect.load_records(recs)
+    recs_list = records.read_records(recs)  # read once: the DataFrame and the robustness summary
+    df = collect.records_frame(recs_list)
     tables.write_tables(df, tables_dir)
     cfg = claims.load_config()
     Path(tables_dir, "claims.md").write_text(claims.markdown(claims.evaluate(df, cfg, claims.load_traces(df, recs, cfg)),
                                                              cfg.level))
-    recs_list = [records.read_record(p) for p in sorted(recs.glob("*.json"))]
     protocols = robustness.protocol_overrides()
     for seeds, out in ((ROBUSTNESS_SEEDS, Path(tables_dir) / ROBUSTNESS_OUT.name),
                        (ROBUSTNESS_HELDOUT_SEEDS, Path(tables_dir) / ROBUSTNESS_HELDOUT_OUT.name)):

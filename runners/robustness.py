@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     if not Path(args.records_dir).is_dir():
         print(f"records_dir {args.records_dir!r} is not a directory", file=sys.stderr)
         return 2
-    recs = [records.read_record(p) for p in sorted(Path(args.records_dir).glob("*.json"))]
+    recs = records.read_records(args.records_dir)
     seeds = None
     if args.seeds:
         try:

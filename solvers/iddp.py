@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -461,8 +461,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 be.set_direction(xs, dxs, us, dus)
                 alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             else:
-                nonlinear.set_policy(xs, us, dxs, bp, dx0, d.c[:, :nd] / s_dyn)
-                tdx, tdu = nonlinear.tangent(d, bp, dx0)
+                nonlinear.set_policy(xs, us, bp, dx0, d.c[:, :nd] / s_dyn)
+                tdx, tdu = nonlinear.tangent(d, bp, dx0, be.rollout)
                 slope_nl = be.slope(d, tdx, tdu, lam_k, lamT_k, bcl.mu, duals)
                 # a non-negative slope is tried too: near the solution it is round-off, and the
                 # merit's round-off slack then accepts the full step
@@ -569,27 +569,29 @@ class NonlinearRollout:
         self.ocp, self.row_scale, self.tol = ocp, row_scale, tol
         self.roll = ocp.policy_rollout()
 
-    def set_policy(self, xs, us, dxs, bp: BackwardPassResult, dx0, gaps: np.ndarray) -> None:
+    def set_policy(self, xs, us, bp: BackwardPassResult, dx0, gaps: np.ndarray) -> None:
         """``gaps``: the dynamics residuals ``F̄_t`` of the current iterate (unscaled rows)."""
-        self._base = (xs, us, dxs, bp, dx0)
+        self._base = (xs, us, bp, dx0)
         self._gaps = np.ascontiguousarray(gaps)
 
-    def tangent(self, d: StageDerivatives, bp: BackwardPassResult, dx0):
+    def tangent(self, d: StageDerivatives, bp: BackwardPassResult, dx0, rollout=linear_rollout):
         """Derivative of the rolled-out path at α = 0: the policy through the linearized dynamics,
-        ``F̄_t + F_x δx_t + F_u δu_t + F_y δx_{t+1} = 0``, ``δu_t = k_t + K_t δx_t``."""
-        nd, N = self.ocp.n_dynamics, self.ocp.N
-        dxs, dus = np.empty((N + 1, d.Cx.shape[2])), np.empty((N, d.Cu.shape[2]))
-        dxs[0] = dx0
-        for t in range(N):
-            dus[t] = bp.k[t] + bp.K[t] @ dxs[t]
-            rhs = d.Cx[t, :nd] @ dxs[t] + d.Cu[t, :nd] @ dus[t] + d.c[t, :nd]
-            dxs[t + 1] = -np.linalg.solve(d.Cy[t, :nd], rhs)
+        ``F̄_t + F_x δx_t + F_u δu_t + F_y δx_{t+1} = 0``, ``δu_t = k_t + K_t δx_t``.
+
+        That is the linear rollout (eq. 13) with the state gains ``a_t = −F_y⁻¹(F_u k_t + F̄_t)``,
+        ``A_t = −F_y⁻¹(F_x + F_u K_t)`` (one batched solve over the stages), rolled out by ``rollout``."""
+        nd = self.ocp.n_dynamics
+        Cx, Cu, Cy = d.Cx[:, :nd], d.Cu[:, :nd], d.Cy[:, :nd]
+        rhs = np.concatenate([Cu @ bp.k[:, :, None] + d.c[:, :nd, None], Cx + Cu @ bp.K], axis=2)
+        gains = -np.linalg.solve(Cy, rhs)
+        dxs, dus, _, _ = rollout(replace(bp, a=np.ascontiguousarray(gains[:, :, 0]),
+                                         A=np.ascontiguousarray(gains[:, :, 1:])), dx0)
         return dxs, dus
 
     def trial(self, alpha: float):
         """Stage values at the rolled-out point of step α, or None when a stage's Newton solve
         does not reach ``‖F − (1 − α)F̄‖₂ ≤ tol``."""
-        xs, us, dxs, bp, dx0 = self._base
+        xs, us, bp, dx0 = self._base
         sp = self.ocp.space
         x0 = sp.integrate(xs[0], alpha * dx0)
         ys, dys, ut, res = self.roll(x0, alpha * dx0, alpha, us, bp.k, bp.K, bp.a, bp.A, xs[1:], self._gaps,

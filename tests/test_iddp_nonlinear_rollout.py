@@ -106,7 +106,7 @@ def test_rollout_tangent_is_the_derivative_of_the_rolled_out_path(ur5_case):
     assert bp is not None
     dx0 = np.zeros(ocp.space.ndx)
     roll = iddp.NonlinearRollout(ocp)
-    roll.set_policy(xs, us, np.zeros((ocp.N + 1, ocp.space.ndx)), bp, dx0, d.c[:, :ocp.n_dynamics])
+    roll.set_policy(xs, us, bp, dx0, d.c[:, :ocp.n_dynamics])
     tdx, tdu = roll.tangent(d, bp, dx0)
     h = 1e-4
     paths = []
