@@ -5,7 +5,8 @@ defaults:
   - integrator: euler
   - solver: iddp
   - method: null    # optional: a (solver, integrator) pair from configs/method/ (sets both), e.g. method=croco_rk4
-  - protocol: null  # optional: a named reading of the UR5 task (configs/protocol/: paper, regularized, workspace)
+  - limits: null    # optional: limits=urdf adds the UR5's torque / speed / position limits as hard boxes (configs/limits/)
+  - protocol: null  # optional: a named reading of the UR5 task (configs/protocol/: paper, regularized, workspace, limited)
   - _self_
 
 dt: 0.05          # integration time step [s]; the problem's horizon T must be a multiple of it

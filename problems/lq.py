@@ -1,5 +1,7 @@
 """Random linear–quadratic OCP with equality constraints: the test problem whose
-solution is known in closed form (one linear KKT system)."""
+solution is known in closed form (one linear KKT system). With a box on the controls
+(`lq_ocp(..., u_bounds=...)`) the solution for a given active set is again one linear
+KKT system (`solve_lq_kkt(..., fixed=...)`)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -52,8 +54,9 @@ def random_lq(nx: int = 4, nu: int = 2, N: int = 10, ng: int = 1, nT: int = 2, s
                   G=G, g=g, x0=rng.standard_normal(nx), N=N)
 
 
-def lq_ocp(data: LQData) -> OCP:
-    """The LQ problem as an implicit OCP: F(x,u,y) = A x + B u − y."""
+def lq_ocp(data: LQData, u_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> OCP:
+    """The LQ problem as an implicit OCP: F(x,u,y) = A x + B u − y; ``u_bounds = (lower, upper)``
+    adds the box ``lower ≤ u_t ≤ upper`` at every stage (the OCP's last ``nu`` rows)."""
     nx, nu = data.B.shape
     ng = data.D.shape[0]
     x, y, u, p = ca.SX.sym("x", nx), ca.SX.sym("y", nx), ca.SX.sym("u", nu), ca.SX.sym("p", 1)
@@ -64,22 +67,30 @@ def lq_ocp(data: LQData) -> OCP:
     g = p * (ca.mtimes(data.D, x) + ca.mtimes(data.E, u) - data.e)
     params = np.zeros((data.N, 1))
     params[data.path_stages, 0] = 1.0
+    box, box_kw = [], {}
+    if u_bounds is not None:
+        lo, up = (np.broadcast_to(np.asarray(b, float), (nu,)) for b in u_bounds)
+        box = [u]
+        box_kw = dict(n_inequality=nu, stage_lower=np.tile(lo, (data.N, 1)), stage_upper=np.tile(up, (data.N, 1)))
     return OCP(
         space=VectorSpace(nx), nu=nu, dt=1.0, x0=data.x0.copy(),
         stage_cost=ca.Function("l", [x, u, p], [cost]),
-        stage_constraint=ca.Function("c", [x, u, y, p], [ca.vertcat(F, g)]),
+        stage_constraint=ca.Function("c", [x, u, y, p], [ca.vertcat(F, g, *box)]),
         terminal_cost=ca.Function("h", [xT, pT], [0.5 * ca.bilin(data.QT, xT, xT) + ca.dot(data.qT, xT)]),
         terminal_constraint=ca.Function("cT", [xT, pT], [ca.mtimes(data.G, xT) - data.g]),
         stage_params=params, terminal_params=np.zeros(0), n_dynamics=nx,
-        constraint_labels=["dynamics"] * nx + ["path"] * ng, terminal_labels=["terminal"] * len(data.g), name="lq",
+        constraint_labels=["dynamics"] * nx + ["path"] * ng + ["box"] * len(box and [0] * nu),
+        terminal_labels=["terminal"] * len(data.g), name="lq", **box_kw,
     )
 
 
-def solve_lq_kkt(data: LQData):
+def solve_lq_kkt(data: LQData, fixed: list[tuple[int, int, float]] = ()):
     """Direct solution of the full KKT system (least-squares for a rank-deficient stack).
 
-    Variables z = (x_1..x_N, u_0..u_{N-1}); x_0 is fixed. Returns xs, us and the
-    multipliers of dynamics, path and terminal constraints.
+    Variables z = (x_1..x_N, u_0..u_{N-1}); x_0 is fixed. ``fixed``: extra equality rows
+    ``u_t[i] = value`` (an active set of control bounds). Returns xs, us and the multipliers
+    of dynamics, path and terminal constraints, and of the ``fixed`` rows when there are any
+    (sign convention of the OCP: the Lagrangian is ``ℓ + λᵀ(u_t[i] − value)``).
     """
     nx, nu = data.B.shape
     N = data.N
@@ -122,6 +133,11 @@ def solve_lq_kkt(data: LQData):
     JT[:, ix(N)] = data.G
     rows.append(JT)
     rhs.append(data.g)
+    for t, i, value in fixed:
+        Jf = np.zeros((1, nz))
+        Jf[0, iu(t).start + i] = 1.0
+        rows.append(Jf)
+        rhs.append(np.array([value]))
     H[ix(N), ix(N)] += data.QT
     g[ix(N)] += data.qT
     J, b = np.vstack(rows), np.concatenate(rhs)
@@ -134,5 +150,9 @@ def solve_lq_kkt(data: LQData):
     lam_dyn = lam[:N * nx].reshape(N, nx)
     npth = len(data.path_stages) * len(data.e)
     lam_path = lam[N * nx:N * nx + npth].reshape(len(data.path_stages), len(data.e))
-    lamT = lam[N * nx + npth:]
+    nT = len(data.g)
+    lamT = lam[N * nx + npth:N * nx + npth + nT]
+    if fixed:
+        # [H Jᵀ; J 0][z; λ] = [−g; b] is ∇f + Jᵀλ = 0: λ multiplies (J z − b), here u_t[i] − value
+        return xs, us, lam_dyn, lam_path, lamT, lam[N * nx + npth + nT:]
     return xs, us, lam_dyn, lam_path, lamT

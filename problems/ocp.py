@@ -2,6 +2,7 @@
 
     min  Σ_t ℓ_t(x_t, u_t) + h(x_N)
     s.t. c_t(x_t, u_t, x_{t+1}) = [F(x_t, u_t, x_{t+1}); g_t(x_t, u_t)] = 0,  t < N
+         lower_t ≤ b_t(x_t, u_t) ≤ upper_t   (the last rows of c_t, when the task has bounds)
          c_N(x_N) = 0,   x_0 = x̄_0
 
 One CasADi function per kind (stage cost, stage constraint, terminal cost,
@@ -76,6 +77,11 @@ class OCP:
     constraint_labels: list[str]  # one per stage-constraint row
     terminal_labels: list[str]
     name: str = "ocp"
+    #: the last ``n_inequality`` stage rows are boxes ``stage_lower[t] ≤ c_t ≤ stage_upper[t]``
+    #: (the other rows are equalities ``c_t = 0``)
+    n_inequality: int = 0
+    stage_lower: np.ndarray | None = None  # (N, n_inequality)
+    stage_upper: np.ndarray | None = None  # (N, n_inequality)
     compile: bool = False  # C code generation of the derivative functions
     cache_dir: str | None = None
 
@@ -86,6 +92,18 @@ class OCP:
     @property
     def nc(self) -> int:
         return int(self.stage_constraint.size1_out(0))
+
+    def __post_init__(self):
+        if self.n_inequality:
+            shape = (self.N, self.n_inequality)
+            for key in ("stage_lower", "stage_upper"):
+                if getattr(self, key) is None or np.shape(getattr(self, key)) != shape:
+                    raise ValueError(f"OCP.{key} must have shape {shape}")
+
+    @property
+    def inequality_rows(self) -> slice:
+        """The box rows of ``c_t`` (empty when the task has none)."""
+        return slice(self.nc - self.n_inequality, self.nc)
 
     @property
     def nT(self) -> int:

@@ -74,7 +74,11 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
     """Build the implicit OCP: dynamics ``F`` from ``integrator``, terms as costs / constraints.
 
     ``hard_as_penalty`` turns every hard term into ``w_g‖r‖²`` (paper eq. 32) for the
-    penalty-based baselines; the harness still measures the hard-constraint errors.
+    penalty-based baselines, a hard box into ``w_g‖r − Π(r)‖²`` (its distance to the box);
+    the harness still measures the hard-constraint errors.
+
+    Hard boxes ``lower ≤ r ≤ upper`` are the last ``n_inequality`` stage-constraint rows, with
+    per-stage bounds ``stage_lower``, ``stage_upper`` (``(−inf, inf)`` where the term is off).
     """
     robot = spec.robot
     N = horizon_steps(spec.T, dt)
@@ -87,6 +91,7 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
 
     term_params = []  # numeric terminal targets, in parameter order
     run_cost, run_cons, run_labels = 0, [], []
+    ineq_cons, ineq_labels, ineq_bounds = [], [], []  # hard boxes: rows after the equality path rows
     fin_cost, fin_cons, fin_labels = 0, [], []
     p_run, p_fin = [dt_p], []  # symbolic parameter pieces
     stage_values = []  # (stage indices, column offset, values) to fill the numeric parameter arrays
@@ -100,9 +105,17 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
         if running:
             flag, tgt = ca.SX.sym(f"{term.name}_on"), ca.SX.sym(f"{term.name}_tgt", target.size)
             r = term.residual(robot, q, v, u, tgt)
-            if hard:
+            if hard and term.inequality:
+                ineq_cons.append(flag * r)
+                ineq_labels += [term.name] * r.numel()
+                ineq_bounds.append((running, *term.bounds(r.numel())))
+            elif hard:
                 run_cons.append(flag * r)
                 run_labels += [term.name] * r.numel()
+            elif term.inequality:  # as a penalty: w_g‖r − Π_[lower, upper](r)‖², the distance to the box
+                lo, up = (ca.DM(b) for b in term.bounds(r.numel()))
+                scale = dt_p if term.integral else 1.0
+                run_cost = run_cost + flag * (coef * scale) * ca.sumsqr(r - ca.fmin(ca.fmax(r, lo), up))
             else:
                 scale = dt_p if term.integral else 1.0
                 run_cost = run_cost + flag * (coef * scale) * ca.sumsqr(r)
@@ -112,6 +125,9 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
         if terminal:
             if term.uses_control:
                 raise ValueError(f"term {term.name!r} depends on the control and cannot apply at t = T")
+            if term.inequality:
+                raise ValueError(f"term {term.name!r}: bounds (lower/upper) apply at running stages only, "
+                                 f"not at t = T")
             tgt = ca.SX.sym(f"{term.name}_tgtT", target.size)
             r = term.residual(robot, q, v, ca.DM.zeros(nu), tgt)
             if hard:
@@ -130,8 +146,15 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
         # residual such as a quaternion log stays finite); the flag selects the active stages
         params[:, offset + 1:offset + values.size] = values[1:]
         params[np.asarray(stages), offset] = 1.0
+    n_ineq = sum(int(c.numel()) for c in ineq_cons)
+    lower, upper = np.full((N, n_ineq), -np.inf), np.full((N, n_ineq), np.inf)
+    col = 0
+    for stages, lo, up in ineq_bounds:  # stages where the term is off keep (−inf, inf): never active
+        lower[np.asarray(stages), col:col + lo.size] = lo
+        upper[np.asarray(stages), col:col + lo.size] = up
+        col += lo.size
     Fxuy = integrator.residual_expr(robot, spec, x, u, y, dt_p)
-    cons = ca.vertcat(Fxuy, *run_cons)
+    cons = ca.vertcat(Fxuy, *run_cons, *ineq_cons)
     xT = x
     return OCP(
         space=space, nu=nu, dt=dt, x0=integrator.initial_state(robot, spec),
@@ -140,7 +163,8 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
         terminal_cost=ca.Function("h", [xT, pT], [fin_cost + 0 * ca.sum1(xT)]),
         terminal_constraint=ca.Function("cT", [xT, pT], [ca.vertcat(*fin_cons) if fin_cons else ca.SX(0, 1)]),
         stage_params=params, terminal_params=np.concatenate(term_params) if term_params else np.zeros(0),
-        n_dynamics=int(Fxuy.numel()), constraint_labels=["dynamics"] * int(Fxuy.numel()) + run_labels,
+        n_dynamics=int(Fxuy.numel()), constraint_labels=["dynamics"] * int(Fxuy.numel()) + run_labels + ineq_labels,
+        n_inequality=n_ineq, stage_lower=lower, stage_upper=upper,
         terminal_labels=fin_labels, name=spec.name, compile=compile, cache_dir=cache_dir,
     )
 

@@ -1,8 +1,9 @@
 """Cost and constraint terms: the vocabulary a task is written in.
 
 A term is a residual ``r(q, v, u; target)``, the times at which it applies, and
-whether it is a *hard* constraint (``r = 0``) or a *penalty* (``w/2‖r‖²``,
-times Δt when it is a running cost). The same terms are transcribed for IDDP
+whether it is a *hard* constraint (``r = 0``, or ``lower ≤ r ≤ upper`` when it has
+bounds: an *inequality*) or a *penalty* (``w/2‖r‖²``, times Δt when it is a running
+cost). The same terms are transcribed for IDDP
 (hard constraints as constraints), turned into quadratic penalties for the
 penalty-based baselines (paper eq. 32), or compiled into native Crocoddyl
 residual models.
@@ -28,6 +29,10 @@ class Term(ABC):
     hard: bool = False
     weight: float = 1.0
     target: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: with ``upper``: the hard inequality ``lower ≤ r ≤ upper`` (one entry per residual row, ±inf for
+    #: a one-sided bound); None on both = an equality (hard) or a penalty
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
 
     #: whether the residual needs the control (then it cannot apply at the terminal node)
     uses_control = False
@@ -36,6 +41,19 @@ class Term(ABC):
     def integral(self) -> bool:
         """Running penalties approximate ∫ w/2‖r‖² dt and are scaled by Δt."""
         return self.times == RUNNING
+
+    @property
+    def inequality(self) -> bool:
+        """A hard box ``lower ≤ r ≤ upper`` (rather than ``r = 0`` or a penalty)."""
+        return self.lower is not None or self.upper is not None
+
+    def bounds(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` as float arrays of length ``n`` (a missing side is ∓inf)."""
+        lo = np.full(n, -np.inf) if self.lower is None else np.broadcast_to(np.asarray(self.lower, float), (n,)).copy()
+        up = np.full(n, np.inf) if self.upper is None else np.broadcast_to(np.asarray(self.upper, float), (n,)).copy()
+        if np.isnan(lo).any() or np.isnan(up).any() or (lo > up).any():
+            raise ValueError(f"term {self.name!r}: bounds must satisfy lower <= upper (no NaN), got {lo}, {up}")
+        return lo, up
 
     @abstractmethod
     def residual(self, robot, q, v, u, target):
@@ -111,6 +129,17 @@ class FrameVelocity(Term):
     def residual(self, robot, q, v, u, target):
         w = robot.sym.frame_velocity(q, v, robot.frame_id(self.frame))
         return w[:3] if self.linear_only else w
+
+
+@dataclass
+class JointPosition(Term):
+    """r = q (the configuration vector itself), for joint position limits of a robot whose
+    configuration is a vector space (no free-flyer, no continuous joint: nq = nv)."""
+
+    def residual(self, robot, q, v, u, target):
+        if robot.nq != robot.nv:
+            raise ValueError(f"{type(self).__name__} needs nq = nv; {robot.name} has nq={robot.nq}, nv={robot.nv}")
+        return _minus(q, target)
 
 
 def residual_function(term: Term, robot, nq: int, nv: int, nu: int) -> ca.Function:

@@ -11,7 +11,11 @@ import numpy as np
 from problems import validation as check
 from problems.robot import Robot
 from problems.spec import ProblemSpec
-from problems.terms import ControlEffort, FramePosition, FrameVelocity, GravityCompensatedEffort, JointVelocity
+from problems.terms import (ControlEffort, FramePosition, FrameVelocity, GravityCompensatedEffort, JointPosition,
+                            JointVelocity)
+
+#: the limits a task can switch on (``problem.limits``): hard boxes on every running stage
+LIMITS = ("effort", "velocity", "position")
 
 
 def sample_waypoints(robot: Robot, frame: str, q_center: np.ndarray, spread: float, n: int, seed: int,
@@ -35,10 +39,15 @@ def build(seed: int = 0, T: float = 1.0, waypoint_times: Sequence[float] = (0.3,
           q0: Sequence[float] = (0.0, -1.2, 1.5, -1.9, -1.57, 0.0), ee_frame: str = "tool0",
           waypoint_spread: float = 0.8, min_height: float = 0.05, control_weight: float = 1e-2,
           velocity_weight: float = 0.1, terminal_rest: str = "joint_velocity", effort: str = "gravity_compensated",
-          tolerance: float = 1e-6) -> ProblemSpec:
+          tolerance: float = 1e-6, limits: Sequence[str] = (), effort_limit: Sequence[float] | None = None,
+          velocity_limit: Sequence[float] | None = None, position_lower: Sequence[float] | None = None,
+          position_upper: Sequence[float] | None = None) -> ProblemSpec:
     """``terminal_rest``: ``joint_velocity`` (v_N = 0) or ``ee_velocity`` (6D end-effector
     twist = 0). Both mean "at rest" away from singularities; see paper/PROTOCOL.md.
-    ``effort``: running cost on ``u − g(q)`` (``gravity_compensated``) or on ``u`` (``torque``)."""
+    ``effort``: running cost on ``u − g(q)`` (``gravity_compensated``) or on ``u`` (``torque``).
+    ``limits``: any of `LIMITS`, hard boxes at every running stage: ``|u| ≤ effort_limit``,
+    ``|v| ≤ velocity_limit``, ``position_lower ≤ q ≤ position_upper``; a limit left None is the
+    URDF's (Pinocchio's ``effortLimit``, ``velocityLimit``, ``lower/upperPositionLimit``)."""
     check.task_common(T, tolerance, control_weight=control_weight, velocity_weight=velocity_weight)
     check.integer("seed", seed)
     waypoint_times = check.increasing_times("problem.waypoint_times", waypoint_times, 2, T)
@@ -51,6 +60,7 @@ def build(seed: int = 0, T: float = 1.0, waypoint_times: Sequence[float] = (0.3,
     if not isinstance(ee_frame, str) or not robot.model.existFrame(ee_frame):
         raise ValueError(f"problem.ee_frame must be a frame of robot ur5 (e.g. tool0, ee_link, wrist_3_link), "
                          f"got {ee_frame!r}")
+    limit_terms = _limit_terms(robot, limits, effort_limit, velocity_limit, position_lower, position_upper)
     pts = sample_waypoints(robot, ee_frame, q0, waypoint_spread, 3, seed, min_height)
     rest = {
         "joint_velocity": lambda: JointVelocity("terminal_rest", times=[T], hard=True, target=np.zeros(robot.nv)),
@@ -68,6 +78,39 @@ def build(seed: int = 0, T: float = 1.0, waypoint_times: Sequence[float] = (0.3,
         FramePosition("waypoint_1", times=[waypoint_times[1]], hard=True, target=pts[1], frame=ee_frame),
         FramePosition("terminal_position", times=[T], hard=True, target=pts[2], frame=ee_frame),
         rest[terminal_rest](),
+        *limit_terms,
     ]
     return ProblemSpec(name="ur5_waypoints", robot=robot, T=T, q0=q0, v0=np.zeros(robot.nv), terms=terms,
                        tolerance=tolerance, info={"waypoints": pts.tolist(), "seed": seed})
+
+
+def _limit_terms(robot: Robot, limits, effort_limit, velocity_limit, position_lower, position_upper) -> list:
+    """The hard boxes of ``problem.limits`` (see `build`), checked before anything is built."""
+    if isinstance(limits, str) or not all(isinstance(k, str) for k in limits):
+        raise ValueError(f"problem.limits must be a list of names from {list(LIMITS)}, got {limits!r}")
+    unknown = [k for k in limits if k not in LIMITS]
+    if unknown:
+        raise ValueError(f"problem.limits entries must be in {list(LIMITS)}, got {unknown}")
+    model, nv = robot.model, robot.nv
+
+    def limit(key, value, default, positive=True):
+        vec = check.vector(f"problem.{key}", default if value is None else value, nv, f"robot ur5: nv = {nv}")
+        if positive and not (vec > 0).all():
+            raise ValueError(f"problem.{key} must be > 0 entrywise, got {vec.tolist()}")
+        return vec
+
+    terms = []
+    if "effort" in limits:
+        e = limit("effort_limit", effort_limit, model.effortLimit)
+        terms.append(ControlEffort("effort_limit", hard=True, lower=-e, upper=e))
+    if "velocity" in limits:
+        w = limit("velocity_limit", velocity_limit, model.velocityLimit)
+        terms.append(JointVelocity("velocity_limit", hard=True, lower=-w, upper=w))
+    if "position" in limits:
+        lo = limit("position_lower", position_lower, model.lowerPositionLimit, positive=False)
+        up = limit("position_upper", position_upper, model.upperPositionLimit, positive=False)
+        if not (lo < up).all():
+            raise ValueError(f"problem.position_lower must be < problem.position_upper entrywise, "
+                             f"got {lo.tolist()} and {up.tolist()}")
+        terms.append(JointPosition("position_limit", hard=True, lower=lo, upper=up))
+    return terms

@@ -5,7 +5,9 @@ the *hard* transcription of the task (hard terms as constraints, penalties as
 costs — whatever the solver used internally) and measures on ``(xs, us)``:
 
 * ``cost``: the task objective without any penalty on hard terms;
-* ``constraint_errors``: ``max |r|`` per hard task term (path and terminal rows);
+* ``constraint_errors``: ``max |r|`` per hard task term (path and terminal rows); for a box term
+  ``lower ≤ r ≤ upper`` its violation ``max(r − upper, lower − r, 0)``;
+* ``max_bound_violation``: the largest violation of the box terms (0 when the task has none);
 * ``max_constraint_violation``: the largest of those (0 when there are none);
 * ``max_dynamics_defect``: ``max |F(x_k, u_k, x_{k+1})|`` over the dynamics rows;
 * ``initial_state_defect``: ``|x_0 ⊖ x̄_0|∞`` (a trajectory must start at the initial state);
@@ -43,10 +45,13 @@ def _absmax(a: np.ndarray) -> float:
 
 
 def constraint_errors(ocp, values) -> dict[str, float]:
-    """``{term name: max |r|}`` over the hard path rows (by label) and terminal rows."""
+    """``{term name: max |r|}`` over the hard path rows (by label) and terminal rows; a box row
+    counts its violation ``max(r − upper, lower − r, 0)``."""
     errors: dict[str, float] = {}
     labels = list(ocp.constraint_labels[ocp.n_dynamics:])
-    path = values.c[:, ocp.n_dynamics:]
+    path = values.c[:, ocp.n_dynamics:].copy()
+    if ocp.n_inequality:
+        path[:, path.shape[1] - ocp.n_inequality:] = bound_violations(ocp, values)
     for name in dict.fromkeys(labels):  # first-appearance order, unique
         cols = [i for i, lab in enumerate(labels) if lab == name]
         errors[name] = _absmax(path[:, cols])
@@ -55,6 +60,13 @@ def constraint_errors(ocp, values) -> dict[str, float]:
         err = _absmax(values.cT[rows])
         errors[name] = max(errors[name], err) if name in errors else err
     return errors
+
+
+def bound_violations(ocp, values) -> np.ndarray:
+    """``max(b − upper, lower − b, 0)`` per box row and stage, ``(N, n_inequality)`` (NaN stays NaN)."""
+    b = values.c[:, ocp.inequality_rows]
+    v = np.maximum(b - ocp.stage_upper, ocp.stage_lower - b)
+    return np.where(np.isnan(b), np.nan, np.maximum(v, 0.0))
 
 
 def work_energy_defects(robot, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
@@ -149,17 +161,19 @@ def evaluate(spec, integrator, dt: float, result) -> dict:
     if any(math.isnan(e) for e in errors.values()):
         max_violation = math.nan
     dyn = _absmax(values.c[:, :ocp.n_dynamics])
+    bound = _absmax(bound_violations(ocp, values)) if ocp.n_inequality else 0.0
     x0_defect = _absmax(ocp.space.difference(ocp.x0, xs[0]))
     cost = values.total_cost
     defects = work_energy_defects(robot, xs, us)
     tol = float(spec.tolerance)
     success = bool(result.solver_converged and math.isfinite(cost)
-                   and max_violation <= tol and dyn <= tol and x0_defect <= tol)
+                   and max_violation <= tol and bound <= tol and dyn <= tol and x0_defect <= tol)
     return {
         "success": success,
         "cost": float(cost),
         "constraint_errors": errors,
         "max_constraint_violation": float(max_violation),
+        "max_bound_violation": float(bound),
         "max_dynamics_defect": float(dyn),
         "initial_state_defect": float(x0_defect),
         "energy_residual": _sum_abs(defects),

@@ -178,12 +178,18 @@ class MjRobot:
 
 def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground: bool = True,
                 timestep: float = 0.001, integrator: str = "RK4", friction: float = 2.0,
-                solref: tuple[float, float] = (0.004, 1.0), meshes: bool = True) -> MjRobot:
+                solref: tuple[float, float] = (0.004, 1.0), meshes: bool = True,
+                ctrl_range: tuple[np.ndarray, np.ndarray] | None = None) -> MjRobot:
     """Generate and compile the MJCF twin of ``robot`` (a `problems.robot.Robot`).
 
     ``contact_frames``: frames that get a foot sphere of ``foot_radius`` colliding with a ground
     plane at ``z = −foot_radius``; without feet the ground plane (``ground``) is drawn for
     rendering only, at z = 0, and collides with nothing.
+
+    ``ctrl_range = (lower, upper)``, one entry per control of a fully actuated robot: a
+    ``<motor>`` per actuated joint (gear 1) with that ``ctrlrange``, so the simulator saturates
+    the torque as the robot's drives would; without it torques are applied unclipped as
+    generalized forces.
     """
     import mujoco
 
@@ -234,6 +240,15 @@ def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground:
                      f'solref="{_r(solref)}"/>')
     world += geoms[0]
     world += [body(c, "    ") for c in children[0]]
+    actuators = []
+    if ctrl_range is not None:
+        lo, up = (np.asarray(b, float) for b in ctrl_range)
+        if robot.nu != robot.nv or lo.shape != (robot.nu,) or up.shape != (robot.nu,):
+            raise ValueError(f"ctrl_range needs a fully actuated robot and {robot.nu} entries per side")
+        names = [model.names[_joint_of_v(model, int(i))] for i in robot.actuated]
+        actuators = ['  <actuator>'] + [
+            f'    <motor name="drive_{n}" joint="{n}" gear="1" ctrllimited="true" ctrlrange="{_r([a, b])}"/>'
+            for n, a, b in zip(names, lo, up)] + ['  </actuator>']
     xml = "\n".join([
         f'<mujoco model="{robot.name}">',
         '  <compiler angle="radian" inertiafromgeom="false" balanceinertia="false" boundmass="0" boundinertia="0"/>',
@@ -254,6 +269,7 @@ def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground:
         '  <worldbody>',
         *[f"    {w}" if not w.startswith("    ") else w for w in world],
         '  </worldbody>',
+        *actuators,
         '</mujoco>',
     ])
     mj = _compile(xml)
@@ -272,6 +288,14 @@ def build_model(robot, *, contact_frames=(), foot_radius: float = 0.005, ground:
     return out
 
 
+def _joint_of_v(model, iv: int) -> int:
+    """The Pinocchio joint whose velocity block holds index ``iv``."""
+    for j in range(1, model.njoints):
+        if model.idx_vs[j] <= iv < model.idx_vs[j] + model.nvs[j]:
+            return j
+    raise ValueError(f"no joint holds velocity index {iv}")
+
+
 @lru_cache(maxsize=8)
 def _compile(xml: str):
     import mujoco
@@ -280,8 +304,21 @@ def _compile(xml: str):
 
 
 def model_for_spec(spec, **kwargs) -> MjRobot:
-    """`build_model` for a problem: feet from ``spec.contact_frames``."""
+    """`build_model` for a problem: feet from ``spec.contact_frames``; the task's control box, if it has
+    one (``problem.limits: [effort, …]``), as the motors' ``ctrlrange``."""
+    if "ctrl_range" not in kwargs:
+        kwargs["ctrl_range"] = control_box(spec)
     return build_model(spec.robot, contact_frames=kwargs.pop("contact_frames", spec.contact_frames), **kwargs)
+
+
+def control_box(spec) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(lower, upper)`` of the task's box on the control itself, or None."""
+    from problems.terms import ControlEffort
+
+    for term in spec.terms:
+        if type(term) is ControlEffort and term.inequality and not np.size(term.target):
+            return term.bounds(spec.robot.nu)
+    return None
 
 
 @dataclass

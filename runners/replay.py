@@ -121,6 +121,7 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
     act_dof = np.array([dof_of_pin_v[i] for i in act_v], int)
     act_qadr = np.array([q_of_pin_v[i] for i in act_v], int)
     Bsel = robot.B[act_v]  # τ_actuated = Bsel u
+    motors = m.nu > 0  # a model with drives (ctrl_range): controls go through d.ctrl, one motor per control
     feet = list(mj.foot_geoms)
     foot0 = np.array(d.geom_xpos[feet]) if feet else np.zeros((0, 3))
     foot_slip, foot_lift = 0.0, 0.0
@@ -147,11 +148,17 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
         for s in range(n_sub):
             t_mid = (k * n_sub + s + 0.5) * sim_dt
             u = us[ff_index(t_mid)] + u_fb
+            if motors:
+                u = np.clip(u, m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
             if s == 0:
                 u_applied[k] = u
-            tau = Bsel @ u
-            d.qfrc_applied[:] = 0.0
-            d.qfrc_applied[act_dof] = tau
+            if motors:  # the drives saturate at their ctrlrange (the task's torque limits): u is clipped above
+                d.ctrl[:] = u
+                tau = Bsel @ u
+            else:
+                tau = Bsel @ u
+                d.qfrc_applied[:] = 0.0
+                d.qfrc_applied[act_dof] = tau
             qpos_before, qvel_before = np.array(d.qpos[act_qadr]), np.array(d.qvel)
             mujoco.mj_step(m, d)  # forward(state) → integrate; d.qfrc_constraint belongs to the pre-step state
             n_steps += 1
@@ -241,6 +248,9 @@ def _metrics(spec, mj, dt, qbar, vbar, qs, vs, energies, work, contact_work, u_a
                 continue
             u = u_applied[min(k, N - 1)] if term.uses_control else np.zeros(robot.nu)
             r = np.asarray(f(qs[k], vs[k], u, target), float).ravel()
+            if term.inequality:  # a box counts its violation
+                lo, up = term.bounds(r.size)
+                r = r - np.clip(r, lo, up)
             errs.append(float(np.max(np.abs(r))) if r.size else 0.0)
             dists.append(float(np.linalg.norm(r)))
         errors[term.name] = _nanmax(errs)

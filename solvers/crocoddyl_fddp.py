@@ -8,6 +8,10 @@ or Crocoddyl's RK4. Hard terms become penalties ``w_g ‖r‖²`` (paper eq. 32,
 with ``w_g = penalty_weight``: exactly what ``transcribe(..., hard_as_penalty=True,
 penalty_weight=w_g)`` builds. Crocoddyl's quadratic activation is ``½‖r‖²``, so the
 Crocoddyl cost weight of a hard term is ``2 w_g``; soft terms ``½ w‖r‖²`` keep ``w``.
+A hard box ``lower ≤ r ≤ upper`` (the task's limits) is the penalty ``w_g‖r − Π(r)‖²``
+(``ActivationModelQuadraticBarrier``: the same function as the transcription's), except a
+box on the control itself, which becomes the action models' control limits and switches the
+solver to ``SolverBoxFDDP`` / ``SolverBoxDDP`` (projected Newton steps on the control box).
 
 Objective bookkeeping, so the Crocoddyl total cost equals the transcription's:
 
@@ -101,6 +105,14 @@ def _frame_position(term, robot, state, nu):
     return CrocoTerm(crocoddyl.ResidualModelFrameTranslation(state, fid, np.asarray(term.target, float).ravel(), nu))
 
 
+def _joint_position(term, robot, state, nu):
+    import crocoddyl
+
+    target = np.asarray(term.target, float).ravel()
+    xref = _state_reference(robot, q=target if target.size else np.zeros(robot.nq))
+    return CrocoTerm(crocoddyl.ResidualModelState(state, xref, nu), np.concatenate([np.ones(robot.nv), np.zeros(robot.nv)]))
+
+
 def _frame_velocity(term, robot, state, nu):
     import crocoddyl
     import pinocchio as pin
@@ -112,7 +124,7 @@ def _frame_velocity(term, robot, state, nu):
 
 def _builders() -> dict:
     from problems.terms import (ConfigurationTarget, ControlEffort, FramePosition, FrameVelocity,
-                                GravityCompensatedEffort, JointVelocity)
+                                GravityCompensatedEffort, JointPosition, JointVelocity)
 
     return {
         ControlEffort: _control_effort,
@@ -121,6 +133,7 @@ def _builders() -> dict:
         ConfigurationTarget: _configuration_target,
         FramePosition: _frame_position,
         FrameVelocity: _frame_velocity,
+        JointPosition: _joint_position,
     }
 
 
@@ -158,6 +171,34 @@ def _constraint_model(state, compiled: CrocoTerm):
         free = compiled.weights == 0
         lb[free], ub[free] = -np.inf, np.inf
     return crocoddyl.ConstraintModelResidual(state, compiled.residual, lb, ub)
+
+
+def residual_box(term, compiled: CrocoTerm) -> tuple[np.ndarray, np.ndarray]:
+    """The box ``lower ≤ r ≤ upper`` of an inequality term on its Crocoddyl residual's rows: the term's
+    rows are the rows of weight 1 (in order), the others are free (±∞)."""
+    nr = compiled.residual.nr
+    if compiled.weights is None:
+        return term.bounds(nr)
+    sel = compiled.weights != 0
+    lo, up = np.full(nr, -np.inf), np.full(nr, np.inf)
+    lo[sel], up[sel] = term.bounds(int(sel.sum()))
+    return lo, up
+
+
+def _box_cost_model(state, term, compiled: CrocoTerm):
+    """``½‖r − Π(r)‖²`` (ActivationModelQuadraticBarrier): the distance to the box, zero inside."""
+    import crocoddyl
+
+    act = crocoddyl.ActivationModelQuadraticBarrier(crocoddyl.ActivationBounds(*residual_box(term, compiled)))
+    return crocoddyl.CostModelResidual(state, act, compiled.residual)
+
+
+def is_control_box(term) -> bool:
+    """A box on the control itself (``ControlEffort`` without target): native control limits for
+    SolverBoxFDDP."""
+    from problems.terms import ControlEffort
+
+    return type(term) is ControlEffort and term.inequality and not np.size(term.target)
 
 
 # -- actuation ---------------------------------------------------------------------
@@ -298,11 +339,13 @@ def node_terms(spec, dt: float) -> list[list]:
 
 
 def build_problem(spec, integrator_name: str, dt: float, *, penalty_weight: float = 600.0,
-                  hard_as: str = "penalty", rk4_cost: str = "node", nthreads: int = 1):
+                  hard_as: str = "penalty", rk4_cost: str = "node", nthreads: int = 1, control_limits: bool = False):
     """Native Crocoddyl ``ShootingProblem`` of ``spec``.
 
-    ``hard_as``: ``penalty`` (``w_g‖r‖²`` costs, eq. 32) or ``constraint`` (equality
-    constraints ``0 ≤ r ≤ 0`` for mim-solvers).
+    ``hard_as``: ``penalty`` (``w_g‖r‖²`` costs, eq. 32; a box term ``w_g‖r − Π(r)‖²``) or
+    ``constraint`` (``0 ≤ r ≤ 0``, a box ``lower ≤ r ≤ upper``, for mim-solvers).
+    ``control_limits``: a box on the control becomes the action models' ``u_lb``/``u_ub`` (for
+    SolverBoxFDDP) instead of a penalty.
     """
     import crocoddyl
 
@@ -323,22 +366,35 @@ def build_problem(spec, integrator_name: str, dt: float, *, penalty_weight: floa
     def dam_for(k: int, with_costs: bool = True):
         costs = crocoddyl.CostModelSum(state, nu)
         constraints = crocoddyl.ConstraintModelManager(state, nu) if hard_as == "constraint" else None
+        u_box = None
         for term in nodes[k] if with_costs else []:
             if k == N and term.uses_control:
                 raise ValueError(f"term {term.name!r} depends on the control and cannot apply at t = T")
             if term.name not in compiled:
                 compiled[term.name] = compile_term(term, robot, state, nu)
             ct = compiled[term.name]
+            if term.hard and term.inequality and constraints is not None:
+                constraints.addConstraint(term.name, crocoddyl.ConstraintModelResidual(state, ct.residual,
+                                                                                       *residual_box(term, ct)))
+                continue
             if term.hard and constraints is not None:
                 constraints.addConstraint(term.name, _constraint_model(state, ct))
+                continue
+            if term.inequality and control_limits and is_control_box(term):
+                u_box = term.bounds(nu)
                 continue
             w = 2.0 * penalty_weight if term.hard else term.weight  # eq. 32 has no ½, Crocoddyl's activation has
             if k < N and not term.integral:
                 w = w / dt  # point term at a running node: undo IntegratedActionModel's dt
-            costs.addCost(term.name, _cost_model(state, ct), float(w))
+            model = _box_cost_model(state, term, ct) if term.inequality else _cost_model(state, ct)
+            costs.addCost(term.name, model, float(w))
         if constraints is not None:
-            return crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs, constraints)
-        return crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs)
+            dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs, constraints)
+        else:
+            dam = crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, costs)
+        if u_box is not None:
+            dam.u_lb, dam.u_ub = u_box
+        return dam
 
     make = INTEGRATED_MODELS[integrator_name]
     free = dam_for(0, with_costs=False) if integrator_name == "rk4" else None
@@ -422,14 +478,20 @@ class CrocoddylFDDP(Solver):
     def build(self, spec, integrator, dt):
         self.check_integrator(integrator)
         return build_problem(spec, integrator.name, dt, penalty_weight=self.penalty_weight, rk4_cost=self.rk4_cost,
-                             nthreads=self.nthreads)
+                             nthreads=self.nthreads, control_limits=True)
 
     def solve_problem(self, spec, integrator, dt, callback=None) -> Result:
         import crocoddyl
 
         problem = self.build(spec, integrator, dt)
         xs0, us0 = guess(spec, integrator, dt)
-        solver = {"fddp": crocoddyl.SolverFDDP, "ddp": crocoddyl.SolverDDP}[self.variant](problem)
+        # a task with a torque box: the box-constrained variants (projected Newton on the control box). Read
+        # from the task, not from `has_control_limits`: Crocoddyl fills u_lb/u_ub from the URDF's effort limits
+        # on every model, and the paper's baseline is the plain FDDP
+        boxed = any(is_control_box(t) for t in spec.terms)
+        solver = {("fddp", False): crocoddyl.SolverFDDP, ("ddp", False): crocoddyl.SolverDDP,
+                  ("fddp", True): crocoddyl.SolverBoxFDDP, ("ddp", True): crocoddyl.SolverBoxDDP}[
+                      (self.variant, boxed)](problem)
         solver.th_stop = self.th_stop
         trace: list[dict] = []
         cbs = [_make_callback(trace, callback)]

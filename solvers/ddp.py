@@ -185,7 +185,11 @@ class ResidualGaussNewton:
             if running:  # per-stage weight √(c·scale) on the active stages, 0 elsewhere
                 w = ca.SX.sym(f"{term.name}_w")
                 wsyms.append(w)
-                run.append(w * term.residual(robot, q, v, ue, target))
+                r = term.residual(robot, q, v, ue, target)
+                if term.inequality:  # the penalty w_g‖r − Π(r)‖² (problems/spec.py:transcribe)
+                    lo, up = (ca.DM(b) for b in term.bounds(r.numel()))
+                    r = r - ca.fmin(ca.fmax(r, lo), up)
+                run.append(w * r)
                 col = np.zeros(N)
                 col[running] = math.sqrt(coef * (dt if term.integral else 1.0))
                 weights.append(col)

@@ -9,7 +9,9 @@
   stop when ``‖c‖∞ ≤ η*`` (eq. 21) and ``‖∇L‖∞ ≤ ε*``.
 
 Path constraints are stacked with the dynamics in ``c_t`` (the paper's "g_t
-included within f_t"), so every stage has the same constraint size.
+included within f_t"), so every stage has the same constraint size. Hard boxes
+``lower ≤ b ≤ upper`` (the OCP's last rows, when the task has limits) enter the same
+AL through their shifted residual ``b − Π(b + λᵏ/μ)`` (solvers/box_rows.py).
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ import numpy as np
 from problems import validation as check
 from problems.ocp import OCP, StageDerivatives
 from solvers.base import Solver, options_from_dict
+from solvers.box_rows import BoxRows
 from solvers.bcl import bcl_initial, bcl_update
 from solvers import iddp_kernels as kernels
 from solvers.result import Result
@@ -291,14 +294,15 @@ class ReferenceBackend:
     def set_direction(self, xs, dxs, us, dus) -> None:
         self._dir = (xs, dxs, us, dus)
 
-    row_scale = (1.0, 0)  #: (s, n_dynamics): the solve loop's scaling of the dynamics rows
+    rows = None  #: the solve loop's `RowMap` (dynamics-row scaling, box-row shift); None = identity
 
     def trial(self, alpha: float):
         """Stage values at ``(xs ⊕ αδx, us + αδu)``."""
         xs, dxs, us, dus = self._dir
         self._trial = (self.ocp.space.integrate(xs, alpha * dxs), us + alpha * dus)
         v = self.ocp.values(*self._trial)
-        _scale_rows(*self.row_scale, v.c)
+        if self.rows is not None:
+            self.rows(v.c)
         return v
 
     def accepted(self):
@@ -347,7 +351,8 @@ class CompiledBackend(ReferenceBackend):
 
     def trial(self, alpha: float):
         v = self._trials(alpha)
-        _scale_rows(*self.row_scale, v.c)
+        if self.rows is not None:
+            self.rows(v.c)
         return v
 
     def accepted(self):
@@ -406,13 +411,17 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     # μ_dyn = mu_dynamics_factor·μ on the dynamics rows: the same as scaling those rows by
     # s = √factor (and their multipliers by 1/s) in eq. (16)-(17); every quantity below is scaled
     s_dyn = math.sqrt(opt.mu_dynamics_factor)
-    nonlinear = NonlinearRollout(ocp, s_dyn) if opt.rollout == "nonlinear" else None
-    be.row_scale = (s_dyn, nd)
+    boxes = BoxRows(ocp) if ocp.n_inequality else None
+    sl = boxes.rows if boxes is not None else slice(0, 0)
+    rows = RowMap(s_dyn, nd, boxes)
+    rows.center(lam_k[:, sl], bcl.mu)
+    nonlinear = NonlinearRollout(ocp, rows) if opt.rollout == "nonlinear" else None
+    be.rows = rows
     linear_step = nonlinear is None  # True on every iteration of the paper's rollout
     for it in range(opt.max_iter + 1):
         if opt.hessian_multipliers == "estimate":
             v = ocp.values(xs, us)
-            _scale_rows(s_dyn, nd, v.c)
+            rows(v.c)
             lh, lhT = lam_k + bcl.mu * v.c, lamT_k + bcl.mu * v.cT
         else:
             lh, lhT = lams, lamT
@@ -422,6 +431,9 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         t0 = clock.tic()
         d = be.derivatives(xs, us, lh, lhT)
         _scale_rows(s_dyn, nd, d.c, d.Cx, d.Cu, d.Cy)
+        if boxes is not None:  # the stopping test reads the natural residual (feasibility and complementarity)
+            b = d.c[:, sl].copy()
+            d.c[:, sl] = boxes.natural(b, lams[:, sl])
         clock.toc("derivatives", t0)
         primal, dual = be.kkt_residuals(d, dx0, lams, lamT)
         if s_dyn != 1.0:  # the stopping test reads ‖c‖∞ of the task's rows, not of the scaled ones
@@ -434,6 +446,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             break
         # BCL outer update when the inner (proximal) problem is solved to ω_k, eq. (19)
         for _ in range(20):
+            if boxes is not None:  # the inner problem's box residual at the current (λᵏ, μ)
+                d.c[:, sl] = boxes.shifted(b, lam_k[:, sl], bcl.mu)
             prox = be.prox_residual(d, lams, lam_k, lamT, lamT_k, bcl.mu)
             if max(dual, prox) > bcl.omega:
                 break
@@ -442,6 +456,12 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 lam_k, lamT_k = lams.copy(), lamT.copy()
         if it == opt.max_iter:
             break
+        if boxes is not None:  # eq. (17) on the active box rows: the semismooth linearization of Π
+            d.c[:, sl] = boxes.shifted(b, lam_k[:, sl], bcl.mu)
+            off = boxes.inactive(b, lam_k[:, sl], bcl.mu)
+            for C in (d.Cx, d.Cu, d.Cy):
+                C[:, sl][off] = 0.0
+            rows.center(lam_k[:, sl], bcl.mu)
         v0 = be.merit(d, lam_k, lamT_k, bcl.mu, (lams, lamT, lams, lamT) if pd else None)
         alpha, bp = None, None
         while rho <= opt.rho_max:
@@ -546,6 +566,25 @@ def _armijo(be, trials, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | Non
     return None
 
 
+class RowMap:
+    """What the solve loop does to the constraint rows of a trial point before the merit sees them:
+    the dynamics rows scaled by ``s`` (``μ_dyn = s²μ``), the box rows replaced by their shifted residual
+    ``b − Π(b + λᵏ/μ)`` at the current proximal centre (`center`)."""
+
+    def __init__(self, s: float = 1.0, nd: int = 0, boxes: BoxRows | None = None):
+        self.s, self.nd, self.boxes = s, nd, boxes
+        self.lam_k, self.mu = None, None
+
+    def center(self, lam_k_boxes: np.ndarray, mu: float) -> None:
+        self.lam_k, self.mu = lam_k_boxes.copy(), float(mu)
+
+    def __call__(self, c: np.ndarray) -> None:
+        _scale_rows(self.s, self.nd, c)
+        if self.boxes is not None:
+            sl = self.boxes.rows
+            c[:, sl] = self.boxes.shifted(c[:, sl], self.lam_k, self.mu)
+
+
 def _scale_rows(s: float, nd: int, *arrays: np.ndarray) -> None:
     """Multiply the dynamics rows ``[:, :nd]`` of per-stage constraint arrays by ``s`` (in place)."""
     if s != 1.0:
@@ -565,8 +604,8 @@ class NonlinearRollout:
     constraints. The backward pass (eq. 17) is unchanged. A stage whose Newton solve fails
     makes that trial fail (the line search backtracks)."""
 
-    def __init__(self, ocp: OCP, row_scale: float = 1.0, tol: float = 1e-11):
-        self.ocp, self.row_scale, self.tol = ocp, row_scale, tol
+    def __init__(self, ocp: OCP, rows: RowMap | None = None, tol: float = 1e-11):
+        self.ocp, self.rows, self.tol = ocp, rows or RowMap(), tol
         self.roll = ocp.policy_rollout()
 
     def set_policy(self, xs, us, bp: BackwardPassResult, dx0, gaps: np.ndarray) -> None:
@@ -603,7 +642,7 @@ class NonlinearRollout:
         ut = ut.copy()
         self._point = (xt, ut, sp.difference(xt[0], self.ocp.x0), dxt)
         v = self.ocp.values(xt, ut)
-        _scale_rows(self.row_scale, self.ocp.n_dynamics, v.c)
+        self.rows(v.c)
         return v
 
     def accepted(self):

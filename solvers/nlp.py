@@ -61,6 +61,8 @@ class NLP:
     # per stage t: (rows of c_t, rows of g, sign); c_t row r ↔ sign · g[row]
     terminal_rows: np.ndarray | None = None  # rows of g holding c_N (same order)
     lifted: bool = False
+    lbg: np.ndarray | None = None  # bounds of g: 0 on equality rows, the OCP's box on its inequality rows
+    ubg: np.ndarray | None = None
 
     def pack(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
         w = np.zeros(self.w.numel())
@@ -115,6 +117,8 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
     w = ca.vertcat(*parts)
     f = 0
     g, stage_rows, n = [], [], 0
+    first_box = ocp.nc - ocp.n_inequality
+    box_bounds = {}  # row of g -> (lower, upper) for the OCP's box rows
     for t in range(N):
         p = ca.DM(ocp.stage_params[t])
         f = f + ocp.stage_cost(X[t], U[t], p)
@@ -140,6 +144,9 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
             n += nx
         if active:
             g.append(c[active])
+            for j, i in enumerate(active):
+                if i >= first_box:
+                    box_bounds[n + j] = (ocp.stage_lower[t, i - first_box], ocp.stage_upper[t, i - first_box])
             c_rows += active; g_rows += list(range(n, n + len(active))); signs += [1.0] * len(active)
             n += len(active)
         stage_rows.append((np.array(c_rows, int), np.array(g_rows, int), np.array(signs)))
@@ -148,8 +155,12 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
     cT = ocp.terminal_constraint(X[N], pT)
     g.append(cT)
     terminal_rows = np.arange(n, n + cT.shape[0])
-    return NLP(w=w, f=f, g=ca.vertcat(*g), N=N, nx=nx, nu=nu, x_index=x_index, u_index=u_index,
-               stage_rows=stage_rows, terminal_rows=terminal_rows, lifted=lift)
+    g = ca.vertcat(*g)
+    lbg, ubg = np.zeros(g.numel()), np.zeros(g.numel())
+    for row, (lo, up) in box_bounds.items():
+        lbg[row], ubg[row] = lo, up
+    return NLP(w=w, f=f, g=g, N=N, nx=nx, nu=nu, x_index=x_index, u_index=u_index,
+               stage_rows=stage_rows, terminal_rows=terminal_rows, lifted=lift, lbg=lbg, ubg=ubg)
 
 
 #: casadi return_status values that mean "stopped at the iteration limit"
@@ -175,14 +186,14 @@ def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph
     elif plugin == "fatrop":
         inner = {"max_iter": int(max_iter), "tol": float(tol), "print_level": 0}
         inner.update(solver_options or {})
-        opts.update({"structure_detection": "auto", "equality": [True] * ng, "fatrop": inner})
+        opts.update({"structure_detection": "auto", "equality": [bool(e) for e in nlp.lbg == nlp.ubg], "fatrop": inner})
     else:
         raise ValueError(f"NLP plug-in must be 'ipopt' or 'fatrop', got {plugin!r}")
     opts.update(casadi_options or {})
     solver = ca.nlpsol(name or plugin, plugin, {"x": nlp.w, "f": nlp.f, "g": nlp.g}, opts)
     w0 = nlp.pack(np.asarray(xs0, float), np.asarray(us0, float))
     t0 = time.perf_counter()
-    sol = solver(x0=w0, lbg=np.zeros(ng), ubg=np.zeros(ng))
+    sol = solver(x0=w0, lbg=nlp.lbg, ubg=nlp.ubg)
     solve_time = time.perf_counter() - t0
     stats = solver.stats()
     xs, us = nlp.unpack(np.asarray(sol["x"]))
@@ -194,7 +205,7 @@ def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph
     trace = _trace(stats)
     if not trace:  # FATROP keeps no per-iteration record: one entry for the final point
         trace = [dict(iter=int(stats.get("iter_count", 0)), cost=float(sol["f"]),
-                      primal_residual=float(np.max(np.abs(np.asarray(sol["g"])), initial=0.0)),
+                      primal_residual=_violation(np.asarray(sol["g"]).ravel(), nlp.lbg, nlp.ubg),
                       dual_residual=math.nan, mu=math.nan, alpha=math.nan, rho=math.nan)]
     if callback is not None:
         for entry in trace:
@@ -209,6 +220,11 @@ def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph
         status = "diverged"
     return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, lams=lams, lamT=lamT,
                   message=status_text, solver=name or plugin, timings={"solve": solve_time})
+
+
+def _violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
+    """``max(g − ubg, lbg − g, 0)``: ``|g|∞`` on the equality rows."""
+    return float(np.max(np.maximum(g - ubg, lbg - g), initial=0.0))
 
 
 def _trace(stats: dict) -> list[dict]:
