@@ -45,10 +45,10 @@ run: $(STAMP)
 	$(PY) -m runners.solve $(ARGS)
 
 ## make tables: run every experiment whose records are not cached (table1 — which also feeds
-## Tables II and III —, figure1, figure2, peers), then collect, tables, figures and paper/REPORT.md.
+## Tables II and III —, figure1, figure2, peers, limits), then collect, tables, figures and paper/REPORT.md.
 ## QUICK=1: the ~2-minute subset (+experiment=quick and figure1). ARGS='...' is passed to every sweep
 ## (e.g. ARGS='hydra.launcher.n_jobs=2' or ARGS='hydra/launcher=slurm').
-EXPERIMENTS ?= table1 figure1 figure2 figure5 peers
+EXPERIMENTS ?= table1 figure1 figure2 figure5 peers limits
 ifeq ($(QUICK),1)
 EXPERIMENTS := quick figure1
 endif

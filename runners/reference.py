@@ -20,7 +20,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from runners import claims, collect, records, report, robustness, tables
+from runners import claims, collect, limits_report, records, report, robustness, tables
 
 REFERENCE = records.ROOT / "results" / "reference"
 ROBUSTNESS_OUT = tables.TABLES_DIR / "robustness.md"
@@ -39,20 +39,40 @@ def slim(record: dict, keep_trace: bool) -> dict:
     return out
 
 
-def freeze(records_dir: str | Path = collect.DEFAULT_RECORDS, out_dir: str | Path = REFERENCE) -> int:
+def freeze(records_dir: str | Path = collect.DEFAULT_RECORDS, out_dir: str | Path = REFERENCE,
+           merge: bool = False) -> int:
     """Copy the newest record of every configuration in ``records_dir`` to ``out_dir/records``
-    (slim, except the traces a claim reads); replaces what was there. Returns the count."""
+    (slim, except the traces a claim reads); replaces what was there, or, with ``merge``, adds the
+    configurations the reference lacks and replaces the runs (same configuration, same name)
+    ``records_dir`` holds a newer record of; the others stay (a machine that ran one experiment adds
+    it without dropping the rest). Returns the count in the reference."""
     records_dir, dst = Path(records_dir), Path(out_dir) / "records"
     df = collect.load_records(records_dir)  # newest per configuration: what every table uses
     keep = set(claims.load_traces(df, records_dir))
-    if dst.exists():
-        shutil.rmtree(dst)
-    dst.mkdir(parents=True)
-    for key in df["key"]:
+    if merge and dst.exists():  # a run (configuration and name) is replaced only by a newer record of it
+        ref_recs = records.read_records(dst)
+        ref = {(collect.config_key(r["config"]), r["run_name"]): r for r in ref_recs}
+        ref_configs = {ck for ck, _ in ref}
+        newer = []
+        for key, ck, name, date in zip(df["key"], df["config_key"], df["run_name"], df["date"]):
+            old = ref.get((ck, name))
+            if old is None and ck in ref_configs:
+                continue  # the reference holds this configuration under another name: keep it as it is
+            if old is None or str(date) > str(old.get("provenance", {}).get("date", "")):
+                if old is not None:
+                    (dst / f"{old['key']}.json").unlink()
+                newer.append(key)
+        keys = newer
+    else:
+        if dst.exists():
+            shutil.rmtree(dst)
+        dst.mkdir(parents=True)
+        keys = list(df["key"])
+    for key in keys:
         rec = json.loads((records_dir / f"{key}.json").read_text())
         text = json.dumps(slim(rec, key in keep), sort_keys=True)  # one line a record: ~2 kB
         (dst / f"{key}.json").write_text(text + "\n")
-    return len(df)
+    return len(list(dst.glob("*.json")))
 
 
 def regenerate(ref_dir: str | Path = REFERENCE, tables_dir: str | Path = tables.TABLES_DIR,
@@ -71,6 +91,8 @@ def regenerate(ref_dir: str | Path = REFERENCE, tables_dir: str | Path = tables.
     for seeds, out in ((ROBUSTNESS_SEEDS, Path(tables_dir) / ROBUSTNESS_OUT.name),
                        (ROBUSTNESS_HELDOUT_SEEDS, Path(tables_dir) / ROBUSTNESS_HELDOUT_OUT.name)):
         out.write_text(robustness.markdown(robustness.summarize(recs_list, protocols, range(*seeds))))
+    Path(tables_dir, report.LIMITS_TABLE).write_text(
+        limits_report.markdown(limits_report.summarize(limits_report.records_of(df, recs))))
     Path(report_out).write_text(report.build_report(df, recs, protocol=protocol, figure_notes=report.figure_notes(df)))
     return len(df)
 
@@ -81,11 +103,13 @@ def main(argv: list[str] | None = None) -> int:
     f = sub.add_parser("freeze", help="results/records -> results/reference/records (slim)")
     f.add_argument("--records", default=str(collect.DEFAULT_RECORDS))
     f.add_argument("--out", default=str(REFERENCE))
+    f.add_argument("--merge", action="store_true",
+                   help="replace only the configurations found in --records, keep the reference's others")
     r = sub.add_parser("report", help="paper/REPORT.md and paper/tables/ from results/reference/")
     r.add_argument("--reference", default=str(REFERENCE))
     args = ap.parse_args(argv)
     if args.cmd == "freeze":
-        n = freeze(args.records, args.out)
+        n = freeze(args.records, args.out, merge=args.merge)
         print(f"-> {args.out}/records ({n} runs)")
     else:
         try:

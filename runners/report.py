@@ -1,7 +1,7 @@
 """``paper/REPORT.md``: reproduced tables beside the published ones, with provenance.
 
     python -m runners.report [--runs results/runs.parquet] [--records results/records] [--out paper/REPORT.md]
-    python -m runners.report --from results/reference      # the committed report, from the committed runs alone
+    python -m runners.reference report                     # the committed report, from the committed runs alone
 
 It opens with the claims of §IV and their verdicts (`runners.claims`). Then, for each of
 Tables I–III: the reproduced table (`runners.tables`), the published one
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from runners import agreement, aggregate, claims, collect, figures, records, tables
+from runners import agreement, aggregate, claims, collect, figures, limits_report, records, tables
 from runners.tables import NOT_RUN, Table, fmt_sig, parse_published
 
 REPORT = records.ROOT / "paper" / "REPORT.md"
@@ -256,6 +256,17 @@ def claims_section(df: pd.DataFrame, records_dir: Path, claims_config: str | Pat
             claims.markdown(results, float(cfg.level)).rstrip(), ""]
 
 
+def limits_section(df: pd.DataFrame, records_dir: Path) -> list[str]:
+    """The limits table (runners/limits_report.py): the task with the UR5's limits as hard boxes."""
+    rows = limits_report.summarize(limits_report.records_of(df, records_dir))
+    return ["## Limits (not in the paper): plans a real UR5 could execute", "",
+            "`protocol=limited` (paper/PROTOCOL.md, \"Limits\"): the paper's effort-only task over 1.5 s with the UR5's "
+            "torque, joint-speed and joint-position limits from its URDF as hard boxes at every stage. IDDP treats them "
+            "in its proximal augmented Lagrangian (projection onto the box, eq. 17 on the active rows); IPOPT with "
+            "native bounds; Crocoddyl with the torque box in SolverBoxFDDP and the other limits as penalties (CSQP takes "
+            "them as inequality constraints too, but is not in the sweep: ~245 s a run at Δt = 10 ms).", "", limits_report.markdown(rows).rstrip(), ""]
+
+
 def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_RECORDS,
                  published_dir: str | Path = tables.PUBLISHED_DIR, protocol: str | Path = PROTOCOL,
                  figure_notes: dict[str, str] | None = None, claims_config: str | Path = claims.CONFIG,
@@ -298,6 +309,7 @@ def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_REC
             "plan is executable. Each plan's controls are held over each interval of a 1 ms MuJoCo simulation of "
             "the same URDF (same inertias and gravity), with the solver's feedback gains and without them.", "",
             tables.to_markdown(t4).rstrip(), ""]
+    out += limits_section(df, records_dir)
     out += ["## Figures", ""]
     notes = figure_notes or {}
     for spec in figures.TRACE_FIGURES:
@@ -343,24 +355,22 @@ def figure_notes(df: pd.DataFrame) -> dict[str, str]:
     return notes
 
 
+#: the limits table beside the report (paper/tables/)
+LIMITS_TABLE = "limits.md"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m runners.report", description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", default=str(collect.DEFAULT_OUT))
     ap.add_argument("--records", default=str(collect.DEFAULT_RECORDS))
     ap.add_argument("--out", default=str(REPORT))
-    ap.add_argument("--from", dest="from_reference", metavar="DIR", default=None,
-                    help="regenerate from a reference directory (results/reference) alone, solving nothing")
     args = ap.parse_args(argv)
-    if args.from_reference is not None:
-        from runners import reference
-
-        n = reference.regenerate(args.from_reference, report_out=args.out)
-        print(f"-> {args.out} ({n} runs, from {args.from_reference})")
-        return 0
     df = tables.load_runs(args.runs, args.records)
     ref_dir = REFERENCE_RECORDS
     ref = collect.load_records(ref_dir) if ref_dir.is_dir() and Path(args.records).resolve() != ref_dir.resolve() else None
     text = build_report(df, args.records, figure_notes=figure_notes(df), reference=ref)
+    limits = limits_report.markdown(limits_report.summarize(limits_report.records_of(df, args.records)))
+    records._atomic_write(tables.TABLES_DIR / LIMITS_TABLE, lambda f: f.write(limits.encode()))
     records._atomic_write(Path(args.out), lambda f: f.write(text.encode()))
     print(f"-> {args.out} ({len(df)} runs)")
     return 0

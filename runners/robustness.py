@@ -39,18 +39,28 @@ def wilson_interval(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 
 
 def protocol_overrides(protocol_dir: Path = PROTOCOL_DIR) -> dict[str, dict]:
-    """``{name: problem options the protocol sets}`` from the protocol YAMLs."""
+    """``{name: problem options the protocol sets}`` from the protocol YAMLs (with those of the limits
+    group it selects, ``override /limits: <name>`` in its defaults, configs/limits/)."""
     out = {}
     for path in sorted(protocol_dir.glob("*.yaml")):
         cfg = OmegaConf.to_container(OmegaConf.load(path))
-        out[str(cfg.get("protocol_name", path.stem))] = dict(cfg.get("problem") or {})
+        over = {}
+        for entry in cfg.get("defaults") or []:
+            if isinstance(entry, dict) and "override /limits" in entry and entry["override /limits"]:
+                lim = OmegaConf.to_container(OmegaConf.load(protocol_dir.parent / "limits" / f"{entry['override /limits']}.yaml"))
+                over.update(lim.get("problem") or {})
+        over.update(cfg.get("problem") or {})
+        out[str(cfg.get("protocol_name", path.stem))] = over
     return out
 
 
 def protocol_of(problem_options: dict, protocols: dict[str, dict]) -> str | None:
-    """The most specific protocol whose every override the options match (None: no protocol matches)."""
+    """The most specific protocol whose every override the options match (None: no protocol matches);
+    a run with limits (``problem.limits``) only matches a protocol that sets them."""
     best, size = None, -1
     for name, over in protocols.items():
+        if problem_options.get("limits") and not over.get("limits"):
+            continue
         if all(_same(problem_options.get(k), v) for k, v in over.items()) and len(over) > size:
             best, size = name, len(over)
     return best
@@ -129,10 +139,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"--seeds must be START:STOP with integers, got {args.seeds!r}", file=sys.stderr)
             return 2
         seeds = range(start, stop)
-    text = markdown(summarize(recs, protocol_overrides(), seeds))
+    return emit(markdown(summarize(recs, protocol_overrides(), seeds)), args.out)
+
+
+def emit(text: str, out: str | None) -> int:
+    """Print a summary table, and write it to ``out`` too (atomically) when given; exit code 0."""
     print(text, end="")
-    if args.out:
-        records._atomic_write(Path(args.out), lambda f: f.write(text.encode()))
+    if out:
+        records._atomic_write(Path(out), lambda f: f.write(text.encode()))
     return 0
 
 

@@ -146,3 +146,44 @@ def test_iddp_meets_the_limits_and_matches_ipopt(limited_solutions, seed):
     ocp = transcribe(spec, SemiImplicitEuler(), DT)
     b = ocp.values(sols["iddp"].xs, sols["iddp"].us).c[:, ocp.inequality_rows]
     assert np.min(np.minimum(ocp.stage_upper - b, b - ocp.stage_lower)) < 1e-6
+
+
+# -- the limits table (runners/limits_report.py) --------------------------------------------------------
+
+def _record(solver, seed, success, cost, bound=0.0, protocol="limited", speed=0.0):
+    name = f"ur5_waypoints-euler-{solver}-dt0.1-seed{seed}" + (f"[protocol={protocol}]" if protocol else "")
+    return {"run_name": name, "config": {"problem": "ur5_waypoints", "solver": solver, "integrator": "euler",
+                                          "dt": 0.1, "seed": seed},
+            "success": success, "status": "converged" if success else "max_iter", "cost": cost, "iterations": 10 + seed,
+            "max_bound_violation": bound, "provenance": {"date": "2026-12-17"},
+            "replay": {"feedback": {"replay_constraint_errors": {"velocity_limit": speed}, "replay_waypoint_error": 1e-3}}}
+
+
+def test_limits_table_counts_compares_costs_and_keeps_other_protocols_out():
+    from runners import limits_report
+
+    recs = [_record("ipopt", s, True, 1.0 + s) for s in range(4)]
+    recs += [_record("iddp_paper", 0, True, 1.0 + 5e-5), _record("iddp_paper", 1, True, 2.5),  # same / other minimum
+             _record("iddp_paper", 2, False, 9.0, bound=0.3), _record("iddp_paper", 3, True, 4.0, speed=0.7),
+             _record("iddp_paper", 4, True, 1.0, protocol=None),  # not the limited protocol
+             _record("iddp_paper", 5, True, 1.0, protocol="paper")]
+    rows = {r["solver"]: r for r in limits_report.summarize(recs)}
+    assert set(rows) == {"ipopt", "iddp_paper"}
+    r = rows["iddp_paper"]
+    assert (r["n"], r["solved"]) == (4, 3)
+    assert (r["same_cost"], r["compared"]) == (2, 3)  # seeds 0 and 3 at IPOPT's cost to 1e-4, seed 1 not
+    assert r["worst_bound"] == 0.3 and r["replay_speed_worst"] == 0.7
+    assert r["median_iter"] == 11.0  # seeds 0, 1, 3 solved: 10, 11, 13
+    assert rows["ipopt"]["compared"] is None
+    assert "3/4" in limits_report.markdown([r])
+
+
+def test_a_run_with_limits_is_not_read_as_an_unlimited_protocol():
+    from runners.robustness import protocol_of, protocol_overrides
+
+    protocols = protocol_overrides()
+    limited = {"velocity_weight": 0.0, "T": 1.5, "waypoint_times": [0.5, 1.0], "limits": ["effort", "velocity", "position"],
+               "effort_limit": None, "velocity_limit": None, "position_lower": None, "position_upper": None}
+    assert protocol_of(limited, protocols) == "limited"
+    assert protocol_of({"velocity_weight": 0.0, "limits": ["velocity"]}, protocols) is None
+    assert protocol_of({"velocity_weight": 0.0}, protocols) == "paper"
