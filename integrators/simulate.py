@@ -2,8 +2,9 @@
 implicit ones by solving ``F(x, u, y) = 0`` for ``y`` with Newton's method on the
 state manifold (``y ← y ⊕ δy``, ``F_y δy = −F`` in tangent coordinates).
 
-`NewtonStepper` is the one-step solver (also what a DDP baseline with a
-nonlinear rollout calls); `simulate` rolls a control sequence out.
+`NewtonStepper` is the one-step solver of an integrator (its Newton iteration is
+`problems.dynamics_solve.newton_solve`, which a solver's rollout uses on the OCP's
+own dynamics rows); `simulate` rolls a control sequence out.
 """
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+
+from problems.dynamics_solve import constant_velocity_guess, newton_solve
 
 
 class NewtonFailure(RuntimeError):
@@ -42,12 +45,9 @@ class SimulationResult:
 
 
 class NewtonStepper:
-    """Solves ``F(x, u, y) = 0`` for ``y``.
+    """Solves ``F(x, u, y) = 0`` for ``y`` (`newton_solve`: least squares, backtracking on ‖F‖₂).
 
-    ``tol``: on ‖F‖∞; ``max_iter``: Newton iterations per step. Linear systems are solved
-    in least squares (``lstsq``), so rank-deficient constraint Jacobians (Solo-8's
-    redundant foot constraints: the impulse is then not unique) still give the
-    minimum-norm Newton step. A backtracking line search on ‖F‖₂ guards large steps.
+    ``tol``: on ‖F‖∞; ``max_iter``: Newton iterations per step.
     """
 
     def __init__(self, robot, integrator, dt: float, spec=None, tol: float = 1e-10, max_iter: int = 50):
@@ -69,10 +69,7 @@ class NewtonStepper:
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """Initial Newton guess: constant velocity (``q ⊕ dt v``, same ``v`` and extra entries)."""
-        sp = self.space
-        dx = np.zeros(sp.ndx)
-        dx[:sp.nv] = self.dt * x[sp.nq:sp.nq + sp.nv]
-        return sp.integrate(x, dx)
+        return constant_velocity_guess(self.space, x, self.dt)
 
     def step(self, x: np.ndarray, u: np.ndarray, y0: np.ndarray | None = None,
              raise_on_failure: bool = False) -> tuple[np.ndarray, StepInfo]:
@@ -80,24 +77,7 @@ class NewtonStepper:
         if self._F is None:
             return np.asarray(self._step(x, u)).ravel(), StepInfo(True, 0, 0.0)
         y = self.predict(x) if y0 is None else np.asarray(y0, float).copy()
-        sp = self.space
-        r, J = (np.asarray(a) for a in self._FJ(x, u, y))
-        r = r.ravel()
-        res = float(np.max(np.abs(r)))
-        it = 0
-        while res > self.tol and it < self.max_iter and np.isfinite(res):
-            it += 1
-            dy = np.linalg.lstsq(J, -r, rcond=None)[0]
-            n0, alpha = float(r @ r), 1.0
-            while True:
-                yt = sp.integrate(y, alpha * dy)
-                rt, Jt = (np.asarray(a) for a in self._FJ(x, u, yt))
-                rt = rt.ravel()
-                if (np.all(np.isfinite(rt)) and float(rt @ rt) <= (1 - 1e-4 * alpha) * n0) or alpha < 1e-4:
-                    break
-                alpha *= 0.5
-            y, r, J = yt, rt, Jt
-            res = float(np.max(np.abs(r)))
+        y, it, res = newton_solve(self._FJ, (x, u), y, self.space, self.tol, self.max_iter)
         info = StepInfo(converged=bool(res <= self.tol), iterations=it, residual=res)
         if raise_on_failure and not info.converged:
             raise NewtonFailure(f"Newton did not converge: |F|_inf = {res:.3e} > tol {self.tol:.1e} "

@@ -12,7 +12,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from problems.ocp import OCP, BufferedFunction
+from problems.buffered import BufferedFunction
+from problems.ocp import OCP
 
 
 class PolicyRollout:
@@ -83,3 +84,67 @@ class PolicyRollout:
         if b.buf.ret() != 0:  # the evaluation stopped (a singular F_y in the QR solve): every stage failed
             res[:] = np.inf
         return ys, dys, uu, res.reshape(-1)
+
+
+def policy_rollout(ocp: OCP) -> PolicyRollout:
+    """The OCP's (compiled) `PolicyRollout` (built once per OCP, kept in ``ocp.evaluators``)."""
+    if "policy_rollout" not in ocp.evaluators:
+        ocp.evaluators["policy_rollout"] = PolicyRollout(ocp)
+    return ocp.evaluators["policy_rollout"]
+
+
+def newton_solve(FJ: ca.Function, args: tuple, y: np.ndarray, space, tol: float, max_iter: int):
+    """Damped Newton on ``F(*args, y) = 0`` for ``y`` on the state manifold: ``F_y δy = −F`` in least
+    squares (``lstsq``: a rank-deficient ``F_y``, e.g. Solo-8's redundant foot rows, still gives the
+    minimum-norm step), ``y ← y ⊕ αδy`` with backtracking on ``‖F‖₂``. ``FJ(*args, y) -> (F, F_y)``.
+    Returns ``(y, iterations, ‖F‖∞)``."""
+    r, J = (np.asarray(a) for a in FJ(*args, y))
+    r = r.ravel()
+    res = float(np.max(np.abs(r)))
+    it = 0
+    while res > tol and it < max_iter and np.isfinite(res):
+        it += 1
+        dy = np.linalg.lstsq(J, -r, rcond=None)[0]
+        n0, alpha = float(r @ r), 1.0
+        while True:
+            yt = space.integrate(y, alpha * dy)
+            rt, Jt = (np.asarray(a) for a in FJ(*args, yt))
+            rt = rt.ravel()
+            if (np.all(np.isfinite(rt)) and float(rt @ rt) <= (1 - 1e-4 * alpha) * n0) or alpha < 1e-4:
+                break
+            alpha *= 0.5
+        y, r, J = yt, rt, Jt
+        res = float(np.max(np.abs(r)))
+    return y, it, res
+
+
+def constant_velocity_guess(space, x: np.ndarray, dt: float) -> np.ndarray:
+    """Initial Newton guess for the next state: ``q ⊕ dt v``, same ``v`` and extra entries."""
+    dx = np.zeros(space.ndx)
+    dx[:space.nv] = dt * x[space.nq:space.nq + space.nv]
+    return space.integrate(x, dx)
+
+
+class StageNewton:
+    """Solves stage ``t``'s dynamics rows ``F(x, u, y; p_t) = 0`` of the OCP for ``y`` (`newton_solve`):
+    a shooting solver's forward step for an implicit integrator, from the OCP alone."""
+
+    def __init__(self, ocp: OCP, tol: float = 1e-10, max_iter: int = 50):
+        sp, nd = ocp.space, ocp.n_dynamics
+        self.ocp, self.space, self.tol, self.max_iter = ocp, sp, float(tol), int(max_iter)
+        x, y, u = ca.SX.sym("x", sp.nx), ca.SX.sym("y", sp.nx), ca.SX.sym("u", ocp.nu)
+        p, dy = ca.SX.sym("p", ocp.stage_params.shape[1]), ca.SX.sym("dy", sp.ndx)
+        F = ocp.stage_constraint(x, u, sp.integrate_sym(y, dy), p)[:nd]
+        Jy = ca.substitute(ca.jacobian(F, dy), dy, ca.DM.zeros(sp.ndx))
+        F0 = ca.substitute(F, dy, ca.DM.zeros(sp.ndx))
+        self._FJ = ca.Function("stage_F_and_Fy", [x, u, p, y], [F0, Jy])
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return constant_velocity_guess(self.space, x, self.ocp.dt)
+
+    def step(self, t: int, x: np.ndarray, u: np.ndarray, y0: np.ndarray | None = None):
+        """``(y, converged, iterations, ‖F‖∞)`` of stage ``t`` from ``x``, ``u`` (guess ``y0`` or `predict`)."""
+        x, u = np.asarray(x, float), np.asarray(u, float)
+        y = self.predict(x) if y0 is None else np.asarray(y0, float).copy()
+        y, it, res = newton_solve(self._FJ, (x, u, self.ocp.stage_params[t]), y, self.space, self.tol, self.max_iter)
+        return y, bool(res <= self.tol), it, res

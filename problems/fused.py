@@ -14,7 +14,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from problems.ocp import OCP, BufferedFunction, StageDerivatives, StageValues, stage_derivatives
+from problems.buffered import BufferedFunction
+from problems.ocp import OCP, StageDerivatives, StageValues, stage_derivatives
 
 
 class FusedDerivatives:
@@ -23,7 +24,7 @@ class FusedDerivatives:
     def __init__(self, ocp: OCP, exact_hessian: bool = True):
         sp, N = ocp.space, ocp.N
         nx, nu, nc, nT = sp.nx, ocp.nu, ocp.nc, ocp.nT
-        stage, term = ocp._derivatives.one_stage(exact_hessian)
+        stage, term = ocp.batched_derivatives.one_stage(exact_hessian)
         XS, U = ca.MX.sym("xs", nx, N + 1), ca.MX.sym("us", nu, N)
         LAM, lamT = ca.MX.sym("lams", nc, N), ca.MX.sym("lamT", nT)
         P, pT = ca.MX.sym("P", ocp.stage_params.shape[1], N), ca.MX.sym("pT", len(ocp.terminal_params))
@@ -33,7 +34,7 @@ class FusedDerivatives:
         self.buf.set_input(4, ocp.stage_params)
         self.buf.set_input(5, ocp.terminal_params)
         *stage_outs, terminal = self.buf.outs
-        self.d = stage_derivatives(stage_outs, terminal, ocp._derivatives.dims, N)  # views of the bound outputs
+        self.d = stage_derivatives(stage_outs, terminal, ocp.batched_derivatives.dims, N)  # views of the bound outputs
         self._hT = terminal.reshape(-1)[:1]
 
     def __call__(self, xs, us, lams, lamT) -> StageDerivatives:
@@ -59,16 +60,16 @@ class TrialEvaluator:
     def __init__(self, ocp: OCP):
         sp, N = ocp.space, ocp.N
         nx, ndx, nu = sp.nx, sp.ndx, ocp.nu
-        vals = ocp._values
+        vals = ocp.batched_values
         XS, DX = ca.MX.sym("xs", nx, N + 1), ca.MX.sym("dxs", ndx, N + 1)
         U, DU, alpha = ca.MX.sym("us", nu, N), ca.MX.sym("dus", nu, N), ca.MX.sym("alpha")
         P, pT = ca.MX.sym("P", ocp.stage_params.shape[1], N), ca.MX.sym("pT", len(ocp.terminal_params))
         x0 = ca.MX.sym("x0", nx)
-        XT = sp._integrate_fn.map(N + 1)(XS, alpha * DX)
+        XT = sp.integrate_fn.map(N + 1)(XS, alpha * DX)
         UT = U + alpha * DU
         V = vals.stage_fn.map(N)(XT[:, :N], UT, XT[:, 1:], P)
         TV = vals.term_fn(XT[:, N], pT)
-        dx0 = sp._difference_fn(XT[:, 0], x0)
+        dx0 = sp.difference_fn(XT[:, 0], x0)
         fn = ca.Function("line_search_trial", [XS, DX, U, DU, alpha, P, pT, x0],
                          [XT, UT, V[0, :], V[1:, :], TV[0], TV[1:], dx0])
         self.buf = BufferedFunction(fn, None, persistent=True)
@@ -94,3 +95,18 @@ class TrialEvaluator:
     def point(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Copies of the last trial's ``(xs, us, x̄₀ ⊖ x₀)``."""
         return self.xt.copy(), self.ut.copy(), self._dx0.reshape(-1).copy()
+
+
+def fused_derivatives(ocp: OCP, exact_hessian: bool = True) -> FusedDerivatives:
+    """The OCP's `FusedDerivatives` (built once per OCP and Hessian variant, kept in ``ocp.evaluators``)."""
+    key = ("derivatives", bool(exact_hessian))
+    if key not in ocp.evaluators:
+        ocp.evaluators[key] = FusedDerivatives(ocp, bool(exact_hessian))
+    return ocp.evaluators[key]
+
+
+def trial_evaluator(ocp: OCP) -> TrialEvaluator:
+    """The OCP's `TrialEvaluator` (built once per OCP, kept in ``ocp.evaluators``)."""
+    if "trial" not in ocp.evaluators:
+        ocp.evaluators["trial"] = TrialEvaluator(ocp)
+    return ocp.evaluators["trial"]

@@ -22,6 +22,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from problems.buffered import BufferedFunction
 from problems.codegen import compiled
 from problems.state_space import StateSpace
 
@@ -80,6 +81,9 @@ class OCP:
     #: the last ``n_inequality`` stage rows are boxes ``stage_lower[t] ≤ c_t ≤ stage_upper[t]``
     #: (the other rows are equalities ``c_t = 0``)
     n_inequality: int = 0
+    #: ``φ(x, u)`` with ``F = φ(x, u) ⊖ y`` when the integrator is explicit (a shooting solver's step map),
+    #: None for an implicit one (solve ``F = 0``: problems/dynamics_solve.py)
+    explicit_step: ca.Function | None = None
     stage_lower: np.ndarray | None = None  # (N, n_inequality)
     stage_upper: np.ndarray | None = None  # (N, n_inequality)
     compile: bool = False  # C code generation of the derivative functions
@@ -110,55 +114,33 @@ class OCP:
         return int(self.terminal_constraint.size1_out(0))
 
     @cached_property
-    def _values(self) -> "_BatchedValues":
-        return _BatchedValues(self)
+    def batched_values(self) -> "BatchedValues":
+        """The zeroth-order evaluator of all stages (one mapped call); built on first use."""
+        return BatchedValues(self)
 
     @cached_property
-    def _derivatives(self) -> "_BatchedDerivatives":
-        return _BatchedDerivatives(self)
+    def batched_derivatives(self) -> "BatchedDerivatives":
+        """The first/second-order evaluator of all stages (one mapped call per kind); built on first use."""
+        return BatchedDerivatives(self)
 
     def values(self, xs: np.ndarray, us: np.ndarray) -> StageValues:
         """Costs and constraint residuals along ``(xs, us)`` (one batched call)."""
-        return self._values(xs, us)
+        return self.batched_values(xs, us)
 
     def derivatives(self, xs: np.ndarray, us: np.ndarray, lams: np.ndarray, lamT: np.ndarray,
                     exact_hessian: bool = True) -> StageDerivatives:
         """All stage derivatives of one iteration (one batched call per kind); built on first use."""
-        return self._derivatives(xs, us, lams, lamT, exact_hessian)
+        return self.batched_derivatives(xs, us, lams, lamT, exact_hessian)
 
     @cached_property
-    def _fused(self) -> dict:
+    def evaluators(self) -> dict:
+        """Store of the evaluators solvers' backends build on this OCP (problems/fused.py,
+        problems/dynamics_solve.py), so that a warm-up and the timed solve share them."""
         return {}
-
-    def fused_derivatives(self, exact_hessian: bool = True) -> "FusedDerivatives":
-        """Persistent one-call evaluator of `derivatives` for a solver's inner loop (problems/fused.py)."""
-        from problems.fused import FusedDerivatives
-
-        key = ("derivatives", bool(exact_hessian))
-        if key not in self._fused:
-            self._fused[key] = FusedDerivatives(self, bool(exact_hessian))
-        return self._fused[key]
 
     def maybe_compiled(self, fn: ca.Function) -> ca.Function:
         """``fn`` compiled to C (cached on disk) when this OCP is compiled, else ``fn`` itself."""
-        return _maybe_compiled(self, fn)
-
-    def policy_rollout(self) -> "PolicyRollout":
-        """The (compiled) all-stage Newton rollout along a feedback policy (problems/dynamics_solve.py)."""
-        from problems.dynamics_solve import PolicyRollout
-
-        if "policy_rollout" not in self._fused:
-            self._fused["policy_rollout"] = PolicyRollout(self)
-        return self._fused["policy_rollout"]
-
-    def trial_evaluator(self) -> "TrialEvaluator":
-        """Persistent one-call evaluator of a line-search trial point (problems/fused.py)."""
-        from problems.fused import TrialEvaluator
-
-        if "trial" not in self._fused:
-            self._fused["trial"] = TrialEvaluator(self)
-        return self._fused["trial"]
-
+        return compiled(fn, self.cache_dir) if self.compile else fn
 
 
 def _symbols(ocp: OCP) -> dict:
@@ -168,68 +150,7 @@ def _symbols(ocp: OCP) -> dict:
                 lam=ca.SX.sym("lam", ocp.nc), lamT=ca.SX.sym("lamT", ocp.nT))
 
 
-def _maybe_compiled(ocp: OCP, fn: ca.Function) -> ca.Function:
-    return compiled(fn, ocp.cache_dir) if ocp.compile else fn
-
-
-class BufferedFunction:
-    """Zero-copy evaluation of a CasADi function on NumPy arrays (`Function.buffer`).
-
-    Converting a CasADi DM result to NumPy costs ~100 ns per entry, several times
-    the evaluation itself for the derivative blobs; binding NumPy memory avoids it.
-    Inputs may be given stage-major (``(N, n)`` C-order), which is the column-major
-    layout of CasADi's ``(n, N)`` mapped inputs. Output ``i`` comes back as an
-    ``(n_cols, nnz/n_cols)`` array, or, with ``n_cols=None``, as the transpose of
-    its CasADi shape (``(cols, rows)``: stage-major for mapped outputs).
-
-    By default each call returns fresh arrays (results outlive the next call).
-    ``persistent=True`` binds the outputs once and `run` returns the same arrays
-    every time, overwritten by the next call: no per-call binding, for inner loops.
-    """
-
-    def __init__(self, fn: ca.Function, n_cols: int | None = 1, persistent: bool = False):
-        self.fn = fn
-        self.buf, self.trigger = fn.buffer()
-        self.ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        for i, a in enumerate(self.ins):
-            if a.size:  # an empty input (no parameters) has nothing to bind
-                self.buf.set_arg(i, memoryview(a))
-        if n_cols is None:
-            self.out_shapes = [(fn.size2_out(i), fn.size1_out(i)) for i in range(fn.n_out())]
-        else:
-            self.out_shapes = [(n_cols, fn.nnz_out(i) // n_cols) for i in range(fn.n_out())]
-        self.outs = self._bind_outputs() if persistent else None
-
-    def _bind_outputs(self) -> list[np.ndarray]:
-        outs = []
-        for i, shape in enumerate(self.out_shapes):
-            out = np.empty(shape)
-            if out.size:
-                self.buf.set_res(i, memoryview(out.reshape(-1)))
-            outs.append(out)
-        return outs
-
-    def set_input(self, i: int, value) -> None:
-        """Copy ``value`` into input ``i`` (kept until overwritten)."""
-        self.ins[i][:] = np.ravel(value)
-
-    def run(self) -> list[np.ndarray]:
-        """Evaluate on the current inputs; the persistent outputs (overwritten by the next call)."""
-        self.trigger()
-        return self.outs
-
-    def call_all(self, *args) -> list[np.ndarray]:
-        for dst, src in zip(self.ins, args):
-            dst[:] = np.ravel(src)
-        outs = self.outs if self.outs is not None else self._bind_outputs()
-        self.trigger()
-        return outs
-
-    def __call__(self, *args) -> np.ndarray:
-        return self.call_all(*args)[0]
-
-
-class _BatchedValues:
+class BatchedValues:
     """Zeroth-order evaluation of all stages: one mapped call."""
 
     def __init__(self, ocp: OCP):
@@ -240,7 +161,7 @@ class _BatchedValues:
         term = ca.Function("term_val", [x, pT],
                            [ca.densify(ca.vertcat(ocp.terminal_cost(x, pT), ocp.terminal_constraint(x, pT)))])
         #: one-stage functions (compiled when the OCP is): (x, u, y, p) -> [ℓ; c], (x, pT) -> [h; c_N]
-        self.stage_fn, self.term_fn = _maybe_compiled(ocp, stage), _maybe_compiled(ocp, term)
+        self.stage_fn, self.term_fn = ocp.maybe_compiled(stage), ocp.maybe_compiled(term)
         self.stage = BufferedFunction(self.stage_fn.map(ocp.N), ocp.N)
         self.term = BufferedFunction(self.term_fn)
         self.P, self.pT = ocp.stage_params, ocp.terminal_params
@@ -265,7 +186,7 @@ def stage_derivatives(stage_outs: list[np.ndarray], terminal: np.ndarray, dims: 
         hx=hx, hxx=hxx.reshape(ndx, ndx), CT=CT.reshape(nT, ndx))
 
 
-class _BatchedDerivatives:
+class BatchedDerivatives:
     """First and second derivatives of all stages in tangent coordinates: one mapped call."""
 
     def __init__(self, ocp: OCP):
@@ -312,7 +233,7 @@ class _BatchedDerivatives:
         """`symbolic`, compiled when the OCP is (only the variant that is actually used)."""
         if exact not in self._compiled:
             stage, term = self.symbolic(exact)
-            self._compiled[exact] = (_maybe_compiled(self.ocp, stage), _maybe_compiled(self.ocp, term))
+            self._compiled[exact] = (self.ocp.maybe_compiled(stage), self.ocp.maybe_compiled(term))
         return self._compiled[exact]
 
     def _functions(self, exact: bool):

@@ -165,6 +165,7 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
         stage_params=params, terminal_params=np.concatenate(term_params) if term_params else np.zeros(0),
         n_dynamics=int(Fxuy.numel()), constraint_labels=["dynamics"] * int(Fxuy.numel()) + run_labels + ineq_labels,
         n_inequality=n_ineq, stage_lower=lower, stage_upper=upper,
+        explicit_step=integrator.step(robot, spec, dt) if integrator.explicit else None,
         terminal_labels=fin_labels, name=spec.name, compile=compile, cache_dir=cache_dir,
     )
 

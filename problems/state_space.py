@@ -12,6 +12,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from problems.buffered import BufferedFunction
+
 
 class StateSpace(ABC):
     """Base class: subclasses implement the symbolic operations; numerics are derived."""
@@ -28,29 +30,27 @@ class StateSpace(ABC):
         """Symbolic ``x1 ⊖ x0``."""
 
     @cached_property
-    def _integrate_fn(self) -> ca.Function:
+    def integrate_fn(self) -> ca.Function:
         x, dx = ca.SX.sym("x", self.nx), ca.SX.sym("dx", self.ndx)
         return ca.Function("integrate", [x, dx], [self.integrate_sym(x, dx)])
 
     @cached_property
-    def _difference_fn(self) -> ca.Function:
+    def difference_fn(self) -> ca.Function:
         x0, x1 = ca.SX.sym("x0", self.nx), ca.SX.sym("x1", self.nx)
         return ca.Function("difference", [x0, x1], [self.difference_sym(x0, x1)])
 
     def integrate(self, xs: np.ndarray, dxs: np.ndarray) -> np.ndarray:
         """Batched ``x ⊕ dx`` over the leading axis (or a single vector)."""
-        return self._batched("integrate", self._integrate_fn, xs, dxs)
+        return self._batched("integrate", self.integrate_fn, xs, dxs)
 
     def difference(self, x0s: np.ndarray, x1s: np.ndarray) -> np.ndarray:
         """Batched ``x1 ⊖ x0`` over the leading axis (or a single vector)."""
-        return self._batched("difference", self._difference_fn, x0s, x1s)
+        return self._batched("difference", self.difference_fn, x0s, x1s)
 
     def _batched(self, kind: str, fn: ca.Function, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        from problems.ocp import BufferedFunction  # one zero-copy evaluator per (operation, batch size)
-
         a, b = np.asarray(a, float), np.asarray(b, float)
         n = 1 if a.ndim == 1 else a.shape[0]
-        cache = self.__dict__.setdefault("_evaluators", {})
+        cache = self.__dict__.setdefault("_evaluators", {})  # one zero-copy evaluator per (operation, batch size)
         if (kind, n) not in cache:
             cache[(kind, n)] = BufferedFunction(fn.map(n), n)
         out = cache[(kind, n)](a, b)

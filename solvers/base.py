@@ -1,17 +1,71 @@
-"""The solver plug-in interface the runners use.
+"""The solver plug-in contract.
 
-A plug-in is one module + one YAML (``configs/solver/<name>.yaml`` with
-``_target_``). It receives the problem *specification*, the integrator and the
-time step, and decides how to transcribe them: IDDP and the NLP peers use the
-implicit transcription with hard constraints, penalty baselines turn hard terms
-into ``w_g‖r‖²``, Crocoddyl compiles the terms into native models. Every
-plug-in starts from the same initial guess policy (`problems.spec.initial_guess`).
+A plug-in is one module + one YAML (``configs/solver/<name>.yaml`` with ``_target_``):
+
+* ``Options``: a dataclass holding every key of the YAML (defaults equal to the YAML's, checked by
+  tests/test_solver_contract.py), validated when the plug-in is constructed: a bad value fails before
+  any work, naming its key (``solver.<key>``);
+* ``integrators``: the integrator names it accepts (None = any), ``transcription``: how the harness
+  hands it the task — ``hard`` (the implicit OCP with hard constraints), ``penalty`` (hard terms as
+  ``w_g‖r‖²``, eq. 32) or ``native`` (the solver builds its own model from the task: Crocoddyl, CSQP);
+* ``prepare(problem, callback)``: everything before the first iteration (building models, code
+  generation, warm-up), untimed; ``run()``: the solve, **timed by the harness**; ``result()``.
+
+`Solver.solve_problem` is the harness's sequence, in one place: transcribe once, the shared guess
+(`problems.spec.initial_guess`), prepare, time run, result. Solvers see the OCP (and, the native
+ones, the task spec); none of them imports or inspects an integrator.
 """
 from __future__ import annotations
 
+import dataclasses
+import time
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, Callable, ClassVar
+
+import numpy as np
 
 from solvers.result import Result
+
+TRANSCRIPTIONS = ("hard", "penalty", "native")
+
+
+class SolverOptions:
+    """Mixin of the plug-ins' option dataclasses: construction from a config dict, validation."""
+
+    #: the plug-in name used in messages
+    solver_name: ClassVar[str] = "solver"
+
+    @classmethod
+    def from_dict(cls, d: dict | None, solver: str | None = None):
+        opt = options_from_dict(cls, d, solver or cls.solver_name)
+        opt.validate()
+        return opt
+
+    def validate(self) -> None:
+        """Check every value; errors name the config key (``solver.<key>``)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class NoOptions(SolverOptions):
+    """The options of a plug-in that has none (any key is an error)."""
+
+
+@dataclass
+class Problem:
+    """What the harness hands a plug-in: the transcribed OCP (None for a ``native`` solver), the shared
+    initial guess, and the task itself with its time step and integrator name (for ``native`` solvers,
+    which build their own model from the terms)."""
+
+    ocp: Any
+    xs0: np.ndarray
+    us0: np.ndarray
+    spec: Any
+    dt: float
+    integrator: str
 
 
 class Solver(ABC):
@@ -20,18 +74,63 @@ class Solver(ABC):
     penalty: bool = False
     #: integrator names this solver accepts (None = any)
     integrators: tuple[str, ...] | None = None
+    #: how the harness transcribes the task for this solver (`TRANSCRIPTIONS`)
+    transcription: str = "hard"
+    #: the options dataclass (a `SolverOptions`)
+    Options: type = NoOptions
 
     def __init__(self, **options):
-        self.options = dict(options)
+        self.opt = self.Options.from_dict(options, self.name)
+        self.options = self.opt.as_dict()
 
     def check_integrator(self, integrator) -> None:
         if self.integrators is not None and integrator.name not in self.integrators:
             raise ValueError(f"solver {self.name!r} supports integrator in {list(self.integrators)}, "
                              f"got {integrator.name!r}")
 
+    def transcribe_options(self) -> dict:
+        """Keyword arguments of `problems.spec.transcribe` beyond the penalty form (code generation)."""
+        return {}
+
+    def problem(self, spec, integrator, dt: float) -> Problem:
+        """The task as this plug-in takes it: transcribed once (N computed once), with the shared guess."""
+        from problems.spec import horizon_steps, initial_guess, transcribe
+
+        if self.transcription == "native":
+            from types import SimpleNamespace
+
+            layout = SimpleNamespace(x0=np.asarray(spec.x0, float), N=horizon_steps(spec.T, dt))
+            return Problem(None, *initial_guess(spec, layout), spec, float(dt), integrator.name)
+        kw = dict(self.transcribe_options())
+        if self.transcription == "penalty":
+            kw.update(hard_as_penalty=True, penalty_weight=self.opt.penalty_weight)
+        ocp = transcribe(spec, integrator, dt, **kw)
+        return Problem(ocp, *initial_guess(spec, ocp), spec, float(dt), integrator.name)
+
     @abstractmethod
+    def prepare(self, problem: Problem, callback: Callable[[dict], None] | None = None) -> None:
+        """Everything before the first iteration (untimed); ``callback(entry)`` is then called once per
+        iteration with the trace entry."""
+
+    @abstractmethod
+    def run(self) -> None:
+        """The solve (timed by the harness). A solver exception is caught here and becomes the result's
+        ``error`` status."""
+
+    @abstractmethod
+    def result(self) -> Result:
+        """The solution of the last `run`."""
+
     def solve_problem(self, spec, integrator, dt: float, callback=None) -> Result:
-        """Transcribe and solve; ``callback(entry)`` is called once per iteration with the trace entry."""
+        """The harness's sequence: check, transcribe, prepare (untimed), run (timed), result."""
+        self.check_integrator(integrator)
+        self.prepare(self.problem(spec, integrator, dt), callback)
+        t0 = time.perf_counter()
+        self.run()
+        elapsed = time.perf_counter() - t0
+        res = self.result()
+        res.timings["solve"] = elapsed
+        return res
 
 
 def options_from_dict(cls, d: dict | None, solver: str):

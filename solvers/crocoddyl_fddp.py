@@ -40,7 +40,7 @@ from typing import Callable
 import numpy as np
 
 from problems import validation as check
-from solvers.base import Solver, UnsupportedProblem
+from solvers.base import Problem, Solver, SolverOptions, UnsupportedProblem
 from solvers.result import Result
 
 # Note: import crocoddyl before mim_solvers (its wheel resolves shared libraries that way).
@@ -426,19 +426,8 @@ def _make_callback(sink: list, user: Callable | None):
     return TraceCallback()
 
 
-def guess(spec, integrator, dt):
-    """`problems.spec.initial_guess` without building the CasADi transcription (it only
-    reads the OCP's ``x0`` and ``N``)."""
-    from types import SimpleNamespace
-
-    from problems.spec import horizon_steps, initial_guess
-
-    layout = SimpleNamespace(x0=np.asarray(integrator.initial_state(spec.robot, spec), float),
-                             N=horizon_steps(spec.T, dt))
-    return initial_guess(spec, layout)
-
-
-def _as_array(seq) -> np.ndarray:
+def as_array(seq) -> np.ndarray:
+    """A Crocoddyl list of vectors (xs, us, K) as one float array."""
     return np.array([np.asarray(a, float) for a in seq])
 
 
@@ -446,76 +435,94 @@ def _as_array(seq) -> np.ndarray:
 SOLVER_VARIANTS = ("fddp", "ddp")
 
 
+@dataclass
+class CrocoddylOptions(SolverOptions):
+    """`configs/solver/crocoddyl_fddp.yaml`."""
+
+    solver_name = "crocoddyl_fddp"
+
+    penalty_weight: float = 600.0  #: w_g: hard terms cost w_g‖r‖² (eq. 32)
+    variant: str = "fddp"  #: fddp (SolverFDDP) | ddp (SolverDDP); Box variants when the task has a torque box
+    max_iter: int = 500
+    th_stop: float = 1e-9  #: Crocoddyl's stopping threshold
+    reg_init: float | None = None  #: initial regularization; None = Crocoddyl's default
+    rk4_cost: str = "node"  #: rk4 only: node | quadrature
+    nthreads: int = 1
+    verbose: bool = False
+
+    def validate(self) -> None:
+        if self.variant not in SOLVER_VARIANTS:
+            raise ValueError(f"solver.variant must be one of {list(SOLVER_VARIANTS)}, got {self.variant!r}")
+        if self.rk4_cost not in RK4_COST_MODES:
+            raise ValueError(f"solver.rk4_cost must be one of {list(RK4_COST_MODES)}, got {self.rk4_cost!r}")
+        check.real("solver.penalty_weight", self.penalty_weight, gt=0)
+        check.integer("solver.max_iter", self.max_iter, ge=0)
+        check.real("solver.th_stop", self.th_stop, gt=0)
+        check.real("solver.reg_init", self.reg_init, ge=0, none=True)
+        check.integer("solver.nthreads", self.nthreads, ge=1)
+        check.boolean("solver.verbose", self.verbose)
+
+
+def run_native(solver, xs0, us0, max_iter: int, trace: list, name: str, extra_args=(),
+               why_stopped: Callable[[], str] = str, count_iterations: bool = False) -> Result:
+    """``solver.solve`` of a Crocoddyl-style solver (Crocoddyl, mim-solvers) and its `Result`: status from
+    the returned flag and the iteration count (``solver.iter`` when ``count_iterations``, else the trace
+    length); a raised exception is the ``error`` status; ``why_stopped()`` explains a stop short of max_iter."""
+    try:
+        converged = solver.solve(list(xs0), list(us0), int(max_iter), False, *extra_args)
+    except Exception as exc:  # noqa: BLE001 — a crashed solve is a record, not a crash
+        return Result(status="error", xs=xs0, us=us0, iterations=len(trace), trace=trace,
+                      message=f"{type(exc).__name__}: {exc}", solver=name)
+    xs, us = as_array(solver.xs), as_array(solver.us)
+    iterations = int(solver.iter) if count_iterations else len(trace)
+    if converged:
+        status, message = "converged", ""
+    elif max(iterations, len(trace)) >= max_iter:
+        status, message = "max_iter", ""
+    else:
+        status, message = "diverged", why_stopped()
+    K = -as_array(solver.K).reshape(len(us), us.shape[1], -1)
+    return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, K=K, message=message, solver=name)
+
+
 class CrocoddylFDDP(Solver):
     """Crocoddyl FDDP/DDP on the native problem compiled from the spec; hard terms as penalties."""
 
     name = "crocoddyl_fddp"
     penalty = True
+    transcription = "native"
     integrators = ("euler", "rk4")
+    Options = CrocoddylOptions
 
-    def __init__(self, penalty_weight: float = 600.0, variant: str = "fddp", max_iter: int = 500,
-                 th_stop: float = 1e-9, reg_init: float | None = None, rk4_cost: str = "node",
-                 nthreads: int = 1, verbose: bool = False, **options):
-        if options:
-            allowed = ["max_iter", "nthreads", "penalty_weight", "reg_init", "rk4_cost", "th_stop", "variant", "verbose"]
-            raise ValueError(f"unknown crocoddyl_fddp option(s) {sorted(options)}; allowed: {allowed}")
-        if variant not in SOLVER_VARIANTS:
-            raise ValueError(f"solver.variant must be one of {list(SOLVER_VARIANTS)}, got {variant!r}")
-        if rk4_cost not in RK4_COST_MODES:
-            raise ValueError(f"solver.rk4_cost must be one of {list(RK4_COST_MODES)}, got {rk4_cost!r}")
-        check.real("solver.penalty_weight", penalty_weight, gt=0)
-        check.integer("solver.max_iter", max_iter, ge=0)
-        check.real("solver.th_stop", th_stop, gt=0)
-        check.real("solver.reg_init", reg_init, ge=0, none=True)
-        check.integer("solver.nthreads", nthreads, ge=1)
-        check.boolean("solver.verbose", verbose)
-        super().__init__(penalty_weight=penalty_weight, variant=variant, max_iter=max_iter, th_stop=th_stop,
-                         reg_init=reg_init, rk4_cost=rk4_cost, nthreads=nthreads, verbose=verbose)
-        self.penalty_weight, self.variant, self.max_iter = float(penalty_weight), variant, int(max_iter)
-        self.th_stop, self.reg_init, self.rk4_cost, self.verbose = float(th_stop), reg_init, rk4_cost, verbose
-        self.nthreads = int(nthreads)
+    def build(self, spec, integrator_name: str, dt):
+        return build_problem(spec, integrator_name, dt, penalty_weight=self.opt.penalty_weight,
+                             rk4_cost=self.opt.rk4_cost, nthreads=self.opt.nthreads, control_limits=True)
 
-    def build(self, spec, integrator, dt):
-        self.check_integrator(integrator)
-        return build_problem(spec, integrator.name, dt, penalty_weight=self.penalty_weight, rk4_cost=self.rk4_cost,
-                             nthreads=self.nthreads, control_limits=True)
-
-    def solve_problem(self, spec, integrator, dt, callback=None) -> Result:
+    def prepare(self, problem: Problem, callback=None) -> None:
         import crocoddyl
 
-        problem = self.build(spec, integrator, dt)
-        xs0, us0 = guess(spec, integrator, dt)
+        o = self.opt
+        native = self.build(problem.spec, problem.integrator, problem.dt)
         # a task with a torque box: the box-constrained variants (projected Newton on the control box). Read
         # from the task, not from `has_control_limits`: Crocoddyl fills u_lb/u_ub from the URDF's effort limits
         # on every model, and the paper's baseline is the plain FDDP
-        boxed = any(is_control_box(t) for t in spec.terms)
+        boxed = any(is_control_box(t) for t in problem.spec.terms)
         solver = {("fddp", False): crocoddyl.SolverFDDP, ("ddp", False): crocoddyl.SolverDDP,
                   ("fddp", True): crocoddyl.SolverBoxFDDP, ("ddp", True): crocoddyl.SolverBoxDDP}[
-                      (self.variant, boxed)](problem)
-        solver.th_stop = self.th_stop
-        trace: list[dict] = []
-        cbs = [_make_callback(trace, callback)]
-        if self.verbose:
+                      (o.variant, boxed)](native)
+        solver.th_stop = o.th_stop
+        self._trace: list[dict] = []
+        cbs = [_make_callback(self._trace, callback)]
+        if o.verbose:
             cbs.append(crocoddyl.CallbackVerbose())
         solver.setCallbacks(cbs)
-        args = [list(xs0), list(us0), self.max_iter, False]
-        if self.reg_init is not None:
-            args.append(float(self.reg_init))
-        t0 = time.perf_counter()
-        try:
-            converged = solver.solve(*args)
-        except Exception as exc:  # noqa: BLE001 — a crashed solve is a record, not a crash
-            return Result(status="error", xs=xs0, us=us0, iterations=len(trace), trace=trace,
-                          message=f"{type(exc).__name__}: {exc}", solver=self.name)
-        solve_time = time.perf_counter() - t0
-        xs, us = _as_array(solver.xs), _as_array(solver.us)
-        if converged:
-            status, message = "converged", ""
-        elif len(trace) >= self.max_iter:
-            status, message = "max_iter", ""
-        else:
-            status, message = "diverged", (f"Crocoddyl stopped after {len(trace)} iterations "
-                                           f"(regularization reached its maximum {solver.reg_max:g})")
-        K = -_as_array(solver.K).reshape(len(us), us.shape[1], -1)
-        return Result(status=status, xs=xs, us=us, iterations=len(trace), trace=trace, K=K, message=message,
-                      solver=self.name, timings={"solve": solve_time})
+        self._solver, self._guess = solver, (problem.xs0, problem.us0)
+
+    def run(self) -> None:
+        extra = () if self.opt.reg_init is None else (float(self.opt.reg_init),)
+        self._result = run_native(self._solver, *self._guess, self.opt.max_iter, self._trace, self.name, extra,
+                                  why_stopped=lambda: f"Crocoddyl stopped after {len(self._trace)} iterations "
+                                  f"(regularization reached its maximum {self._solver.reg_max:g})")
+
+    def result(self) -> Result:
+        return self._result

@@ -23,12 +23,12 @@ from __future__ import annotations
 
 import math
 
-import time
+from dataclasses import dataclass
 
 
 from problems import validation as check
-from solvers.base import Solver
-from solvers.crocoddyl_fddp import _as_array, build_problem, guess
+from solvers.base import Problem, Solver, SolverOptions
+from solvers.crocoddyl_fddp import build_problem, run_native
 from solvers.result import Result
 
 
@@ -52,76 +52,72 @@ def _make_callback(sink: list, user):
     return TraceCallback()
 
 
+@dataclass
+class CSQPOptions(SolverOptions):
+    """`configs/solver/csqp.yaml`."""
+
+    solver_name = "csqp"
+
+    max_iter: int = 500
+    termination_tolerance: float = 1e-6
+    eps_abs: float = 1e-6
+    eps_rel: float = 0.0
+    max_qp_iters: int = 1000
+    use_filter_line_search: bool = False
+    mu_dynamic: float = -1.0  #: < 0 = from the multipliers
+    mu_constraint: float = -1.0
+    nthreads: int = 1
+    verbose: bool = False
+
+    def validate(self) -> None:
+        check.integer("solver.max_iter", self.max_iter, ge=0)
+        check.real("solver.termination_tolerance", self.termination_tolerance, gt=0)
+        check.real("solver.eps_abs", self.eps_abs, ge=0)
+        check.real("solver.eps_rel", self.eps_rel, ge=0)
+        if self.eps_abs == 0 and self.eps_rel == 0:
+            raise ValueError("solver.eps_abs and solver.eps_rel cannot both be 0 (the QP would never meet its tolerance)")
+        check.integer("solver.max_qp_iters", self.max_qp_iters, ge=1)
+        check.boolean("solver.use_filter_line_search", self.use_filter_line_search)
+        check.real("solver.mu_dynamic", self.mu_dynamic)
+        check.real("solver.mu_constraint", self.mu_constraint)
+        check.integer("solver.nthreads", self.nthreads, ge=1)
+        check.boolean("solver.verbose", self.verbose)
+
+
 class CSQP(Solver):
     """mim-solvers SolverCSQP; hard task terms as equality constraints, explicit Euler dynamics."""
 
     name = "csqp"
     penalty = False
+    transcription = "native"
     integrators = ("euler",)
+    Options = CSQPOptions
 
-    _ALLOWED = ("max_iter", "termination_tolerance", "eps_abs", "eps_rel", "max_qp_iters",
-                "use_filter_line_search", "mu_dynamic", "mu_constraint", "nthreads", "verbose")
+    def build(self, spec, integrator_name: str, dt):
+        return build_problem(spec, integrator_name, dt, hard_as="constraint", nthreads=self.opt.nthreads)
 
-    def __init__(self, max_iter: int = 500, termination_tolerance: float = 1e-6, eps_abs: float = 1e-6,
-                 eps_rel: float = 0.0, max_qp_iters: int = 1000, use_filter_line_search: bool = False,
-                 mu_dynamic: float = -1.0, mu_constraint: float = -1.0, nthreads: int = 1, verbose: bool = False,
-                 **options):
-        if options:
-            raise ValueError(f"unknown csqp option(s) {sorted(options)}; allowed: {sorted(self._ALLOWED)}")
-        check.integer("solver.max_iter", max_iter, ge=0)
-        check.real("solver.termination_tolerance", termination_tolerance, gt=0)
-        check.real("solver.eps_abs", eps_abs, ge=0)
-        check.real("solver.eps_rel", eps_rel, ge=0)
-        if eps_abs == 0 and eps_rel == 0:
-            raise ValueError("solver.eps_abs and solver.eps_rel cannot both be 0 (the QP would never meet its tolerance)")
-        check.integer("solver.max_qp_iters", max_qp_iters, ge=1)
-        check.boolean("solver.use_filter_line_search", use_filter_line_search)
-        check.real("solver.mu_dynamic", mu_dynamic)  # < 0 = from the multipliers
-        check.real("solver.mu_constraint", mu_constraint)
-        check.integer("solver.nthreads", nthreads, ge=1)
-        check.boolean("solver.verbose", verbose)
-        super().__init__(max_iter=max_iter, termination_tolerance=termination_tolerance, eps_abs=eps_abs,
-                         eps_rel=eps_rel, max_qp_iters=max_qp_iters, use_filter_line_search=use_filter_line_search,
-                         mu_dynamic=mu_dynamic, mu_constraint=mu_constraint, nthreads=nthreads, verbose=verbose)
-
-    def build(self, spec, integrator, dt):
-        self.check_integrator(integrator)
-        return build_problem(spec, integrator.name, dt, hard_as="constraint", nthreads=self.options["nthreads"])
-
-    def solve_problem(self, spec, integrator, dt, callback=None) -> Result:
+    def prepare(self, problem: Problem, callback=None) -> None:
         import crocoddyl  # noqa: F401
         import mim_solvers
 
-        o = self.options
-        problem = self.build(spec, integrator, dt)
-        xs0, us0 = guess(spec, integrator, dt)
-        solver = mim_solvers.SolverCSQP(problem)
-        solver.termination_tolerance = float(o["termination_tolerance"])
-        solver.eps_abs, solver.eps_rel = float(o["eps_abs"]), float(o["eps_rel"])
-        solver.max_qp_iters = int(o["max_qp_iters"])
-        solver.use_filter_line_search = bool(o["use_filter_line_search"])
-        solver.mu_dynamic, solver.mu_constraint = float(o["mu_dynamic"]), float(o["mu_constraint"])
-        trace: list[dict] = []
-        cbs = [_make_callback(trace, callback)]
-        if o["verbose"]:
+        o = self.opt
+        solver = mim_solvers.SolverCSQP(self.build(problem.spec, problem.integrator, problem.dt))
+        solver.termination_tolerance = float(o.termination_tolerance)
+        solver.eps_abs, solver.eps_rel = float(o.eps_abs), float(o.eps_rel)
+        solver.max_qp_iters = int(o.max_qp_iters)
+        solver.use_filter_line_search = bool(o.use_filter_line_search)
+        solver.mu_dynamic, solver.mu_constraint = float(o.mu_dynamic), float(o.mu_constraint)
+        self._trace: list[dict] = []
+        cbs = [_make_callback(self._trace, callback)]
+        if o.verbose:
             cbs.append(mim_solvers.CallbackVerbose())
         solver.setCallbacks(cbs)
-        max_iter = int(o["max_iter"])
-        t0 = time.perf_counter()
-        try:
-            converged = solver.solve(list(xs0), list(us0), max_iter, False)
-        except Exception as exc:  # noqa: BLE001
-            return Result(status="error", xs=xs0, us=us0, iterations=len(trace), trace=trace,
-                          message=f"{type(exc).__name__}: {exc}", solver=self.name)
-        solve_time = time.perf_counter() - t0
-        xs, us = _as_array(solver.xs), _as_array(solver.us)
-        iterations = int(solver.iter)
-        if converged:
-            status, message = "converged", ""
-        elif iterations >= max_iter:
-            status, message = "max_iter", ""
-        else:
-            status, message = "diverged", f"CSQP stopped at iteration {iterations} (no acceptable step or QP failure)"
-        K = -_as_array(solver.K).reshape(len(us), us.shape[1], -1)
-        return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, K=K, message=message,
-                      solver=self.name, timings={"solve": solve_time})
+        self._solver, self._guess = solver, (problem.xs0, problem.us0)
+
+    def run(self) -> None:
+        self._result = run_native(self._solver, *self._guess, self.opt.max_iter, self._trace, self.name,
+                                  why_stopped=lambda: f"CSQP stopped at iteration {self._solver.iter} "
+                                  "(no acceptable step or QP failure)", count_iterations=True)
+
+    def result(self) -> Result:
+        return self._result

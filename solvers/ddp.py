@@ -35,7 +35,7 @@ Crocoddyl sign convention ``u⁺ = u − αk − K(x⁺ ⊖ x)``:
 * forward pass: nonlinear rollout through the integrator. Explicit schemes evaluate ``φ``
   (the whole rollout is one CasADi ``mapaccum`` call); implicit ones (variational) solve
   ``F(x, u, y) = 0`` for ``y`` by Newton–Raphson at every stage
-  (`integrators.simulate.NewtonStepper`, warm-started at the linear prediction
+  (`problems.dynamics_solve.StageNewton` on the OCP's dynamics rows, warm-started at the linear prediction
   ``x_{t+1} ⊕ (f̄ + f_x δx + f_u δu)``, retried once from the constant-velocity
   prediction). A Newton failure (or a non-finite value) rejects that trial step length;
   failures are counted per iteration in the trace and in total in the result message.
@@ -68,12 +68,14 @@ import casadi as ca
 import numpy as np
 from numba import njit
 
-from problems.ocp import OCP, BufferedFunction, _maybe_compiled
+from problems.buffered import BufferedFunction
+from problems.dynamics_solve import StageNewton
+from problems.fused import fused_derivatives
+from problems.ocp import OCP
 from problems.spec import penalty_coefficient
 from problems import validation as check
-from solvers.base import Solver, options_from_dict
-from solvers.iddp import _cho_solve
-from solvers.iddp_kernels import _cho_solve_inplace, _cholesky_inplace
+from solvers.base import Problem, Solver, SolverOptions
+from solvers.iddp_kernels import cho_solve, cho_solve_inplace, cholesky_inplace
 from solvers.result import Result
 
 VARIANTS = ("fddp", "ddp")
@@ -82,8 +84,10 @@ BACKENDS = ("numba", "numpy")
 
 
 @dataclass
-class DDPOptions:
+class DDPOptions(SolverOptions):
     """DDP / FDDP constants; defaults are Crocoddyl 3's."""
+
+    solver_name = "ddp"
 
     variant: str = "fddp"  #: fddp (feasibility-driven, gaps kept open by 1−α) | ddp (classic, closes gaps)
     max_iter: int = 500  #: iteration cap (paper §IV: 500)
@@ -107,12 +111,9 @@ class DDPOptions:
     backend: str = "numba"  #: backward pass: numba (compiled loops) | numpy (reference)
     verbose: bool = False
     print_every: int = 1
-
-    @classmethod
-    def from_dict(cls, d: dict | None) -> "DDPOptions":
-        opt = options_from_dict(cls, d, "ddp")
-        opt.validate()
-        return opt
+    penalty_weight: float = 600.0  #: the plug-in's transcription: w_g of the penalty w_g‖r‖² (eq. 32)
+    compile: bool = False  #: the plug-in's transcription: C code generation of the stage functions
+    cache_dir: str | None = None  #: where the compiled libraries go (None: the default cache)
 
     def validate(self) -> None:
         if self.variant not in VARIANTS:
@@ -125,8 +126,9 @@ class DDPOptions:
         check.integer("solver.n_alphas", self.n_alphas, ge=1)
         check.integer("solver.newton_max_iter", self.newton_max_iter, ge=0)
         check.integer("solver.print_every", self.print_every, ge=1)
-        for key in ("reg_vxx", "verbose"):
+        for key in ("reg_vxx", "verbose", "compile"):
             check.boolean(f"solver.{key}", getattr(self, key))
+        check.real("solver.penalty_weight", self.penalty_weight, gt=0)
         check.real("solver.th_stop", self.th_stop, gt=0)
         check.real("solver.reg_min", self.reg_min, ge=0)
         check.real("solver.reg_max", self.reg_max, ge=self.reg_min)
@@ -203,9 +205,9 @@ class ResidualGaussNewton:
         G = ca.substitute(ca.vertcat(ca.sumsqr(R), ca.vec(2 * ca.mtimes(J.T, J))), z, ca.DM.zeros(z.shape))
         GT = ca.substitute(ca.vertcat(ca.sumsqr(RT), ca.vec(2 * ca.mtimes(JT.T, JT))), dx, ca.DM.zeros(ndx))
         wv = ca.vertcat(*wsyms) if wsyms else ca.SX.sym("w", 0)
-        stage = _maybe_compiled(ocp, ca.Function("gn_stage", [x, u, wv], [ca.densify(G)]))
+        stage = ocp.maybe_compiled(ca.Function("gn_stage", [x, u, wv], [ca.densify(G)]))
         self.stage = BufferedFunction(stage.map(N), N)
-        self.term = BufferedFunction(_maybe_compiled(ocp, ca.Function("gn_term", [x], [ca.densify(GT)])))
+        self.term = BufferedFunction(ocp.maybe_compiled(ca.Function("gn_term", [x], [ca.densify(GT)])))
         self.dims = (N, ndx, nu)
         xs, us = _guess(spec, ocp)
         self.check(ocp, xs, us)
@@ -239,10 +241,10 @@ def linearize(ocp: OCP, xs: np.ndarray, us: np.ndarray, gn: ResidualGaussNewton 
     """One batched derivative call of the OCP, then the implicit-function-theorem Jacobians.
     ``gn``: replace the exact cost Hessian ``ℓ''`` by the residual Gauss–Newton model.
 
-    ``lx``, ``lu`` and ``hx`` view the OCP's persistent derivative buffers (`OCP.fused_derivatives`):
+    ``lx``, ``lu`` and ``hx`` view the OCP's persistent derivative buffers (`problems.fused.fused_derivatives`):
     the next call overwrites them, which is safe because one linearization is alive at a time."""
     N, ndx, nu, nd = ocp.N, ocp.space.ndx, ocp.nu, ocp.n_dynamics
-    d = ocp.fused_derivatives(exact_hessian=False)(xs, us, np.zeros((N, ocp.nc)), np.zeros(ocp.nT))
+    d = fused_derivatives(ocp, exact_hessian=False)(xs, us, np.zeros((N, ocp.nc)), np.zeros(ocp.nT))
     rhs = np.concatenate([d.Cx[:, :nd], d.Cu[:, :nd], d.c[:, :nd, None]], axis=2)
     sol = -np.linalg.solve(d.Cy[:, :nd], rhs)  # batched: −F_y⁻¹ [F_x | F_u | F]
     fs = np.empty((N + 1, ndx))
@@ -294,7 +296,7 @@ def backward_pass(lin: Linearization, reg: float, use_gaps: bool, reg_vxx: bool 
             L = np.linalg.cholesky(Quu)
         except np.linalg.LinAlgError:
             return None
-        sol = _cho_solve(L, np.concatenate([Qu[:, None], Qxu.T], axis=1))
+        sol = cho_solve(L, np.concatenate([Qu[:, None], Qxu.T], axis=1))
         k, K = sol[:, 0], sol[:, 1:]
         Vx = Qx - K.T @ Qu
         Vxx = Qxx - Qxu @ K
@@ -384,9 +386,9 @@ def _backward_kernel(lx, lu, Lxx, Lxu, Luu, hx, hxx, fx, fu, fs, reg, rx, use_ga
                 R[i, 1 + j] = Qxu[j, i]
         # (Q_uu + ρI) k: keep the unfactorized matrix for Quuk
         Mc[:, :] = M
-        if not _cholesky_inplace(M, nu):  # shared with IDDP's kernel
+        if not cholesky_inplace(M, nu):  # shared with IDDP's kernel
             return False
-        _cho_solve_inplace(M, R, nu, 1 + ndx)
+        cho_solve_inplace(M, R, nu, 1 + ndx)
         for i in range(nu):
             k[t, i] = R[i, 0]
             Qu_out[t, i] = Qu[i]
@@ -495,7 +497,7 @@ class ExplicitRollout:
 
 class NewtonRollout:
     """Forward pass of an implicit scheme: Newton–Raphson on ``F(x⁺_t, u⁺_t, y) = 0`` per stage
-    (`integrators.simulate.NewtonStepper`). Warm start: the linear prediction of the current
+    (`problems.dynamics_solve.StageNewton`, on the OCP's dynamics rows). Warm start: the linear prediction of the current
     linearization, ``x_{t+1} ⊕ (f̄_{t+1} + f_x δx_t + f_u δu_t)``; if Newton fails from there,
     once more from the stepper's constant-velocity prediction. Returns None on failure."""
 
@@ -517,23 +519,23 @@ class NewtonRollout:
             us_try[t] = ut
             y0 = xs[t + 1] if lin is None else sp.integrate(xs[t + 1], lin.fs[t + 1] + lin.fx[t] @ dx
                                                               + lin.fu[t] @ (ut - us[t]))
-            y, info = self.stepper.step(xt, ut, y0=y0)
-            if not info.converged:
-                y, info = self.stepper.step(xt, ut)
-            if not info.converged:
+            y, converged, _, _ = self.stepper.step(t, xt, ut, y0=y0)
+            if not converged:
+                y, converged, _, _ = self.stepper.step(t, xt, ut)
+            if not converged:
                 return None, None, 1
             xa = y
         return xs_try, us_try, 0
 
 
 def make_rollout(dynamics, space, N: int, compile_fn: Callable | None = None):
-    """``dynamics``: a CasADi ``φ(x, u)`` (explicit) or a `NewtonStepper` (implicit);
+    """``dynamics``: a CasADi ``φ(x, u)`` (explicit) or a `StageNewton` (implicit);
     ``compile_fn`` compiles the explicit stage function (C code generation)."""
     if isinstance(dynamics, ca.Function):
         return ExplicitRollout(dynamics, space, N, compile_fn)
-    if hasattr(dynamics, "step") and hasattr(dynamics, "tol"):
+    if isinstance(dynamics, StageNewton):
         return NewtonRollout(dynamics, space, N)
-    raise TypeError(f"dynamics must be a casadi.Function phi(x, u) or a NewtonStepper, got {type(dynamics).__name__}")
+    raise TypeError(f"dynamics must be a casadi.Function phi(x, u) or a StageNewton, got {type(dynamics).__name__}")
 
 
 # -- the solver ------------------------------------------------------------------------------------
@@ -557,7 +559,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, dynamics, options: DDPOpti
                          "dt, w_g)); use hessian='cost' for a bare OCP")
     if opt.hessian == "cost":
         gn = None
-    rollout = make_rollout(dynamics, ocp.space, N, (lambda f: _maybe_compiled(ocp, f)) if ocp.compile else None)
+    rollout = make_rollout(dynamics, ocp.space, N, ocp.maybe_compiled if ocp.compile else None)
     backward = backward_pass_compiled if opt.backend == "numba" else backward_pass
     fddp = opt.variant == "fddp"
     alphas = [2.0 ** -i for i in range(opt.n_alphas)]
@@ -671,42 +673,34 @@ class DDP(Solver):
 
     name = "ddp"
     penalty = True
-    integrators = None
+    transcription = "penalty"
+    Options = DDPOptions
 
-    def __init__(self, penalty_weight: float = 600.0, compile: bool = False, cache_dir: str | None = None,
-                 **options):
-        check.real("solver.penalty_weight", penalty_weight, gt=0)
-        check.boolean("solver.compile", compile)
-        super().__init__(**options)
-        self.ddp_options = DDPOptions.from_dict(self.options)  # fail early on a bad option
-        self.options.update(penalty_weight=penalty_weight, compile=compile, cache_dir=cache_dir)
-        self.penalty_weight, self.compile, self.cache_dir = float(penalty_weight), bool(compile), cache_dir
+    def transcribe_options(self) -> dict:
+        return dict(compile=self.opt.compile, cache_dir=self.opt.cache_dir)
 
-    def dynamics(self, spec, integrator, dt):
-        """``φ`` (explicit integrators) or the Newton stepper (implicit ones)."""
-        from integrators.simulate import NewtonStepper
+    def dynamics(self, ocp: OCP):
+        """The OCP's step map ``φ`` (explicit integrators) or a Newton solve of its dynamics rows (implicit ones)."""
+        if ocp.explicit_step is not None:
+            return ocp.explicit_step
+        return StageNewton(ocp, tol=self.opt.newton_tol, max_iter=self.opt.newton_max_iter)
 
-        if getattr(integrator, "explicit", False):
-            return integrator.step(spec.robot, spec, dt)
-        o = self.ddp_options
-        return NewtonStepper(spec.robot, integrator, dt, spec=spec, tol=o.newton_tol, max_iter=o.newton_max_iter)
-
-    def solve_problem(self, spec, integrator, dt, callback=None) -> Result:
-        from problems.spec import initial_guess, transcribe
-
-        self.check_integrator(integrator)
-        ocp = transcribe(spec, integrator, dt, hard_as_penalty=True, penalty_weight=self.penalty_weight,
-                         compile=self.compile, cache_dir=self.cache_dir)
-        xs, us = initial_guess(spec, ocp)
-        gn = ResidualGaussNewton(spec, ocp, dt, self.penalty_weight) if self.ddp_options.hessian == "residual" else None
-        dynamics = self.dynamics(spec, integrator, dt)
-        # build (or load the compiled) evaluation functions before the clock starts, as every plug-in does
+    def prepare(self, problem: Problem, callback=None) -> None:
+        ocp, xs, us = problem.ocp, problem.xs0, problem.us0
+        self._gn = (ResidualGaussNewton(problem.spec, ocp, problem.dt, self.opt.penalty_weight)
+                    if self.opt.hessian == "residual" else None)
+        self._dynamics = self.dynamics(ocp)
+        self._problem, self._callback = problem, callback
+        # build (or load the compiled) evaluation functions, and the numba kernels from their disk cache
         ocp.values(xs, us)
-        lin = linearize(ocp, xs, us, gn)
-        reduced_gradient(lin)  # and load the numba kernels from their disk cache
-        if self.ddp_options.backend == "numba":
+        lin = linearize(ocp, xs, us, self._gn)
+        reduced_gradient(lin)
+        if self.opt.backend == "numba":
             backward_pass_compiled(lin, 1.0, True)
-        t0 = time.perf_counter()
-        result = solve(ocp, xs, us, dynamics, self.ddp_options, callback=callback, gn=gn)
-        result.timings["solve"] = time.perf_counter() - t0
-        return result
+
+    def run(self) -> None:
+        p = self._problem
+        self._result = solve(p.ocp, p.xs0, p.us0, self._dynamics, self.opt, callback=self._callback, gn=self._gn)
+
+    def result(self) -> Result:
+        return self._result

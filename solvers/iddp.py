@@ -23,8 +23,10 @@ from typing import Callable
 import numpy as np
 
 from problems import validation as check
+from problems.dynamics_solve import policy_rollout
+from problems.fused import fused_derivatives, trial_evaluator
 from problems.ocp import OCP, StageDerivatives
-from solvers.base import Solver, options_from_dict
+from solvers.base import Problem, Solver, SolverOptions
 from solvers.box_rows import BoxRows
 from solvers.bcl import bcl_initial, bcl_update
 from solvers import iddp_kernels as kernels
@@ -32,8 +34,10 @@ from solvers.result import Result
 
 
 @dataclass
-class IDDPOptions:
+class IDDPOptions(SolverOptions):
     """IDDP constants. ``mu`` is the AL penalty weight (eq. 16), not its inverse."""
+
+    solver_name = "IDDP"
 
     max_iter: int = 500  #: iteration cap (paper §IV: 500)
     tol_primal: float = 1e-8  #: η*: stop when ‖c‖∞ ≤ η* (eq. 21), dynamics included
@@ -62,12 +66,8 @@ class IDDPOptions:
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
     print_every: int = 1
-
-    @classmethod
-    def from_dict(cls, d: dict | None) -> "IDDPOptions":
-        opt = options_from_dict(cls, d, "IDDP")
-        opt.validate()
-        return opt
+    compile: bool = True  #: the plug-in's transcription: C code generation of the stage functions (cached on disk)
+    cache_dir: str | None = None  #: where the compiled libraries go (None: IDDP_BENCH_CACHE or ~/.cache/iddp-bench)
 
     def validate(self) -> None:
         """Option values (names are checked by `options_from_dict`): errors name the config key."""
@@ -84,8 +84,10 @@ class IDDPOptions:
                              f"got {self.hessian_multipliers!r}")
         check.integer("solver.max_iter", self.max_iter, ge=0)
         check.integer("solver.print_every", self.print_every, ge=1)
-        for key in ("exact_hessian", "verbose"):
+        for key in ("exact_hessian", "verbose", "compile"):
             check.boolean(f"solver.{key}", getattr(self, key))
+        if self.cache_dir is not None and not isinstance(self.cache_dir, str):
+            raise ValueError(f"solver.cache_dir must be a path (string) or null, got {self.cache_dir!r}")
         for key in ("tol_primal", "tol_dual", "mu_init", "eta0", "omega0", "rho_init", "rho_min"):
             check.real(f"solver.{key}", getattr(self, key), gt=0)
         check.real("solver.mu_dynamics_factor", self.mu_dynamics_factor, gt=0)
@@ -158,7 +160,7 @@ def backward_pass(d: StageDerivatives, lams: np.ndarray, lam_k: np.ndarray, lamT
         except np.linalg.LinAlgError:
             return None
         rhs = np.concatenate([mw[:, None], Mwx], axis=1)
-        sol = -_cho_solve(L, rhs)
+        sol = -kernels.cho_solve(L, rhs)
         kw, Kw = sol[:, 0], sol[:, 1:]
         k[t], a[t] = kw[:nu], kw[nu:]
         K[t], A[t] = Kw[:nu], Kw[nu:]
@@ -188,13 +190,6 @@ def linear_rollout_compiled(bp: BackwardPassResult, dx0: np.ndarray):
     out = (np.empty((N + 1, bp.a.shape[1])), np.empty((N, nu)), np.empty(bp.xi.shape), np.empty(bp.xiT.shape))
     kernels.linear_rollout_kernel(bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT, np.asarray(dx0, float), *out)
     return out
-
-
-def _cho_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
-    from scipy.linalg import solve_triangular
-
-    y = solve_triangular(L, b, lower=True, check_finite=False)
-    return solve_triangular(L.T, y, lower=False, check_finite=False)
 
 
 def linear_rollout(bp: BackwardPassResult, dx0: np.ndarray):
@@ -320,8 +315,8 @@ class CompiledBackend(ReferenceBackend):
 
     def __init__(self, ocp: OCP, opt: IDDPOptions):
         super().__init__(ocp, opt)
-        self._der = ocp.fused_derivatives(opt.exact_hessian)
-        self._trials = ocp.trial_evaluator()
+        self._der = fused_derivatives(ocp, opt.exact_hessian)
+        self._trials = trial_evaluator(ocp)
         self._none = np.zeros((0, 0)), np.zeros(0)  # placeholders for the PDAL arrays under the AL merit
 
     def derivatives(self, xs, us, lams, lamT) -> StageDerivatives:
@@ -381,7 +376,7 @@ def warm_up(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions) -> None:
     if opt.hessian_multipliers == "estimate":
         ocp.values(xs, us)
     if opt.rollout == "nonlinear":
-        ocp.policy_rollout()
+        policy_rollout(ocp)
 
 
 def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dict | None = None,
@@ -606,7 +601,7 @@ class NonlinearRollout:
 
     def __init__(self, ocp: OCP, rows: RowMap | None = None, tol: float = 1e-11):
         self.ocp, self.rows, self.tol = ocp, rows or RowMap(), tol
-        self.roll = ocp.policy_rollout()
+        self.roll = policy_rollout(ocp)
 
     def set_policy(self, xs, us, bp: BackwardPassResult, dx0, gaps: np.ndarray) -> None:
         """``gaps``: the dynamics residuals ``F̄_t`` of the current iterate (unscaled rows)."""
@@ -654,21 +649,18 @@ class IDDP(Solver):
     """IDDP as a plug-in: implicit transcription with hard constraints, any integrator."""
 
     name = "iddp"
+    Options = IDDPOptions
 
-    def __init__(self, compile: bool = False, cache_dir: str | None = None, **options):
-        super().__init__(**options)
-        self.iddp_options = IDDPOptions.from_dict(self.options)  # fails early on a bad option
-        check.boolean("solver.compile", compile)
-        self.compile, self.cache_dir = compile, cache_dir
+    def transcribe_options(self) -> dict:
+        return dict(compile=self.opt.compile, cache_dir=self.opt.cache_dir)
 
-    def solve_problem(self, spec, integrator, dt, callback=None) -> Result:
-        from problems.spec import initial_guess, transcribe
+    def prepare(self, problem: Problem, callback=None) -> None:
+        self._problem, self._callback = problem, callback
+        warm_up(problem.ocp, problem.xs0, problem.us0, self.opt)
 
-        ocp = transcribe(spec, integrator, dt, compile=self.compile, cache_dir=self.cache_dir)
-        xs, us = initial_guess(spec, ocp)
-        opt = self.iddp_options
-        warm_up(ocp, xs, us, opt)
-        t0 = time.perf_counter()
-        result = solve(ocp, xs, us, opt, callback=callback)
-        result.timings["solve"] = time.perf_counter() - t0
-        return result
+    def run(self) -> None:
+        p = self._problem
+        self._result = solve(p.ocp, p.xs0, p.us0, self.opt, callback=self._callback)
+
+    def result(self) -> Result:
+        return self._result

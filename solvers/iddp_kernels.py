@@ -15,7 +15,7 @@ from numba import njit
 
 
 @njit(cache=True, fastmath=False)
-def _cholesky_inplace(M, n):
+def cholesky_inplace(M, n):
     """Lower Cholesky factor in the lower triangle of M; False when M is not positive definite."""
     for j in range(n):
         s = M[j, j]
@@ -34,7 +34,7 @@ def _cholesky_inplace(M, n):
 
 
 @njit(cache=True, fastmath=False)
-def _cho_solve_inplace(L, B, n, m):
+def cho_solve_inplace(L, B, n, m):
     """Solve (L Lᵀ) X = B in place for the m columns of B (row operations: contiguous)."""
     for i in range(n):
         for p in range(i):
@@ -54,6 +54,14 @@ def _cho_solve_inplace(L, B, n, m):
         d = 1.0 / L[i, i]
         for col in range(m):
             B[i, col] *= d
+
+
+def cho_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(L Lᵀ)⁻¹ b`` from a lower Cholesky factor (SciPy triangular solves; the NumPy reference paths)."""
+    from scipy.linalg import solve_triangular
+
+    y = solve_triangular(L, b, lower=True, check_finite=False)
+    return solve_triangular(L.T, y, lower=False, check_finite=False)
 
 
 @njit(cache=True, fastmath=False)
@@ -144,9 +152,9 @@ def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k,
             M[p, p] += rho
             for q in range(ndx):
                 R[p, 1 + q] = Mwx[p, q]
-        if not _cholesky_inplace(M, nw):
+        if not cholesky_inplace(M, nw):
             return False
-        _cho_solve_inplace(M, R, nw, 1 + ndx)
+        cho_solve_inplace(M, R, nw, 1 + ndx)
         for p in range(nw):
             for q in range(1 + ndx):
                 R[p, q] = -R[p, q]

@@ -15,7 +15,7 @@ structure detection needs: its gap-closing rows must read ``x_{k+1} − φ(x_k, 
 hence the sign flip of ``F = φ ⊖ y`` (the multipliers reported in ``Result.lams``
 are converted back to the OCP's sign convention ``ℓ + λᵀc``).
 
-Implicit integrators (``integrator.explicit`` false, e.g. the variational
+Implicit integrators (the OCP has no ``explicit_step``, e.g. the variational
 integrator) have no ``x_{k+1} − φ(x_k, u_k)`` form; for FATROP the next state is then
 *lifted*: stage ``k`` gets the extra control ``w_k``, the gap-closing row is
 ``x_{k+1} − w_k = 0`` and ``F(x_k, u_k, w_k) = 0`` becomes a path constraint. IPOPT
@@ -41,7 +41,7 @@ import casadi as ca
 import numpy as np
 
 from problems import validation as check
-from solvers.base import Solver, UnsupportedProblem
+from solvers.base import Problem, Solver, SolverOptions, UnsupportedProblem
 from solvers.result import Result
 
 
@@ -167,59 +167,86 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
 _MAX_ITER_STATUSES = {"Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "max_iter"}
 
 
-def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph: str = "mx", max_iter: int = 500,
-              tol: float = 1e-8, solver_options: dict | None = None, casadi_options: dict | None = None,
-              callback=None, name: str | None = None) -> Result:
-    """Solve ``ocp`` with ``casadi.nlpsol(plugin)`` from the guess ``(xs0, us0)``.
+class NLPRun:
+    """One ``casadi.nlpsol(plugin)`` solve of ``ocp`` from the guess ``(xs0, us0)``: `__init__` builds the
+    NLP and the solver object (untimed), `run` solves, `result` maps the solution back to the OCP layout.
 
     The trace comes from ``stats()["iterations"]`` after the solve (IPOPT: objective,
     ``inf_pr``, ``inf_du``, barrier μ, step lengths, regularization per iteration), so
     ``callback`` is replayed on it afterwards; FATROP records none and gets one final entry.
     """
-    nlp = build_nlp(ocp, lift=lift, graph=graph)
-    ng = int(nlp.g.numel())
-    opts = {"print_time": False}
-    if plugin == "ipopt":
-        inner = {"max_iter": int(max_iter), "tol": float(tol), "print_level": 0, "sb": "yes"}
-        inner.update(solver_options or {})
-        opts["ipopt"] = inner
-    elif plugin == "fatrop":
-        inner = {"max_iter": int(max_iter), "tol": float(tol), "print_level": 0}
-        inner.update(solver_options or {})
-        opts.update({"structure_detection": "auto", "equality": [bool(e) for e in nlp.lbg == nlp.ubg], "fatrop": inner})
-    else:
-        raise ValueError(f"NLP plug-in must be 'ipopt' or 'fatrop', got {plugin!r}")
-    opts.update(casadi_options or {})
-    solver = ca.nlpsol(name or plugin, plugin, {"x": nlp.w, "f": nlp.f, "g": nlp.g}, opts)
-    w0 = nlp.pack(np.asarray(xs0, float), np.asarray(us0, float))
+
+    def __init__(self, ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph: str = "mx",
+                 max_iter: int = 500, tol: float = 1e-8, solver_options: dict | None = None,
+                 casadi_options: dict | None = None, callback=None, name: str | None = None):
+        nlp = build_nlp(ocp, lift=lift, graph=graph)
+        opts = {"print_time": False}
+        if plugin == "ipopt":
+            inner = {"max_iter": int(max_iter), "tol": float(tol), "print_level": 0, "sb": "yes"}
+            inner.update(solver_options or {})
+            opts["ipopt"] = inner
+        elif plugin == "fatrop":
+            inner = {"max_iter": int(max_iter), "tol": float(tol), "print_level": 0}
+            inner.update(solver_options or {})
+            opts.update({"structure_detection": "auto", "equality": [bool(e) for e in nlp.lbg == nlp.ubg],
+                         "fatrop": inner})
+        else:
+            raise ValueError(f"NLP plug-in must be 'ipopt' or 'fatrop', got {plugin!r}")
+        opts.update(casadi_options or {})
+        self.solver = ca.nlpsol(name or plugin, plugin, {"x": nlp.w, "f": nlp.f, "g": nlp.g}, opts)
+        self.nlp, self.ocp, self.plugin, self.name, self.callback = nlp, ocp, plugin, name or plugin, callback
+        self.max_iter = int(max_iter)
+        self.xs0, self.us0 = np.asarray(xs0, float), np.asarray(us0, float)
+        self.w0 = nlp.pack(self.xs0, self.us0)
+        self.sol, self.error = None, None
+
+    def run(self) -> None:
+        try:
+            self.sol = self.solver(x0=self.w0, lbg=self.nlp.lbg, ubg=self.nlp.ubg)
+        except RuntimeError as exc:  # a solver failure is a record, not a crash
+            self.error = exc
+
+    def result(self) -> Result:
+        if self.error is not None:
+            return Result(status="error", xs=self.xs0, us=self.us0, iterations=0,
+                          message=f"{type(self.error).__name__}: {self.error}", solver=self.name)
+        nlp, ocp, sol = self.nlp, self.ocp, self.sol
+        stats = self.solver.stats()
+        xs, us = nlp.unpack(np.asarray(sol["x"]))
+        lam_g = np.asarray(sol["lam_g"]).ravel()
+        lams = np.zeros((ocp.N, ocp.nc))
+        for t, (c_rows, g_rows, signs) in enumerate(nlp.stage_rows):
+            lams[t, c_rows] = signs * lam_g[g_rows]
+        lamT = lam_g[nlp.terminal_rows].copy()
+        trace = _trace(stats)
+        if not trace:  # FATROP keeps no per-iteration record: one entry for the final point
+            trace = [dict(iter=int(stats.get("iter_count", 0)), cost=float(sol["f"]),
+                          primal_residual=_violation(np.asarray(sol["g"]).ravel(), nlp.lbg, nlp.ubg),
+                          dual_residual=math.nan, mu=math.nan, alpha=math.nan, rho=math.nan)]
+        if self.callback is not None:
+            for entry in trace:
+                self.callback(entry)
+        status_text = f"{self.plugin}: {stats.get('return_status', '')}"
+        iterations = int(stats.get("iter_count", len(trace)))
+        if stats.get("success", False):
+            status = "converged"
+        elif str(stats.get("return_status", "")) in _MAX_ITER_STATUSES or iterations >= self.max_iter:
+            status = "max_iter"
+        else:
+            status = "diverged"
+        return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, lams=lams, lamT=lamT,
+                      message=status_text, solver=self.name)
+
+
+def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", **kwargs) -> Result:
+    """`NLPRun` in one call (build, solve, result), with the solve's wall time in ``timings["solve"]``."""
+    job = NLPRun(ocp, xs0, us0, plugin, **kwargs)
     t0 = time.perf_counter()
-    sol = solver(x0=w0, lbg=nlp.lbg, ubg=nlp.ubg)
-    solve_time = time.perf_counter() - t0
-    stats = solver.stats()
-    xs, us = nlp.unpack(np.asarray(sol["x"]))
-    lam_g = np.asarray(sol["lam_g"]).ravel()
-    lams = np.zeros((ocp.N, ocp.nc))
-    for t, (c_rows, g_rows, signs) in enumerate(nlp.stage_rows):
-        lams[t, c_rows] = signs * lam_g[g_rows]
-    lamT = lam_g[nlp.terminal_rows].copy()
-    trace = _trace(stats)
-    if not trace:  # FATROP keeps no per-iteration record: one entry for the final point
-        trace = [dict(iter=int(stats.get("iter_count", 0)), cost=float(sol["f"]),
-                      primal_residual=_violation(np.asarray(sol["g"]).ravel(), nlp.lbg, nlp.ubg),
-                      dual_residual=math.nan, mu=math.nan, alpha=math.nan, rho=math.nan)]
-    if callback is not None:
-        for entry in trace:
-            callback(entry)
-    status_text = f"{plugin}: {stats.get('return_status', '')}"
-    iterations = int(stats.get("iter_count", len(trace)))
-    if stats.get("success", False):
-        status = "converged"
-    elif str(stats.get("return_status", "")) in _MAX_ITER_STATUSES or iterations >= max_iter:
-        status = "max_iter"
-    else:
-        status = "diverged"
-    return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, lams=lams, lamT=lamT,
-                  message=status_text, solver=name or plugin, timings={"solve": solve_time})
+    job.run()
+    elapsed = time.perf_counter() - t0
+    res = job.result()
+    res.timings["solve"] = elapsed
+    return res
 
 
 def _violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
@@ -241,39 +268,45 @@ def _trace(stats: dict) -> list[dict]:
             for k in range(n)]
 
 
+@dataclass
+class NLPOptions(SolverOptions):
+    """`configs/solver/ipopt.yaml`, `configs/solver/fatrop.yaml`."""
+
+    solver_name = "nlp"
+
+    max_iter: int = 500
+    tol: float = 1e-8
+    graph: str = "mx"  #: mx (one call per stage) | sx (inlined scalar graph)
+    options: dict = field(default_factory=dict)  #: the plug-in's own options (IPOPT's, FATROP's)
+
+    def validate(self) -> None:
+        if self.graph not in ("mx", "sx"):
+            raise ValueError(f"solver.graph must be 'mx' or 'sx', got {self.graph!r}")
+        check.integer("solver.max_iter", self.max_iter, ge=0)
+        check.real("solver.tol", self.tol, gt=0)
+        check.mapping("solver.options", self.options)
+        self.options = dict(self.options or {})
+
+
 class _NLPSolver(Solver):
     """Shared plug-in body: implicit transcription with hard constraints, any integrator."""
 
     plugin: str = ""
     #: FATROP needs x_{k+1} − φ(x_k, u_k) rows: lift implicit integrators
     lift_implicit: bool = False
+    Options = NLPOptions
 
-    def __init__(self, max_iter: int = 500, tol: float = 1e-8, graph: str = "mx", options: dict | None = None, **kw):
-        if kw:
-            raise ValueError(f"unknown {self.name} option(s) {sorted(kw)}; allowed: ['graph', 'max_iter', 'options', "
-                             f"'tol'] (pass {self.plugin}'s own options under 'options')")
-        if graph not in ("mx", "sx"):
-            raise ValueError(f"solver.graph must be 'mx' or 'sx', got {graph!r}")
-        check.integer("solver.max_iter", max_iter, ge=0)
-        check.real("solver.tol", tol, gt=0)
-        check.mapping("solver.options", options)
-        super().__init__(max_iter=max_iter, tol=tol, graph=graph, options=dict(options or {}))
-        self.max_iter, self.tol, self.graph = int(max_iter), float(tol), graph
-        self.solver_options = dict(options or {})
+    def prepare(self, problem: Problem, callback=None) -> None:
+        o, ocp = self.opt, problem.ocp
+        self._job = NLPRun(ocp, problem.xs0, problem.us0, self.plugin, lift=self.lift_implicit and ocp.explicit_step is None,
+                           graph=o.graph, max_iter=o.max_iter, tol=o.tol, solver_options=o.options, callback=callback,
+                           name=self.name)
 
-    def solve_problem(self, spec, integrator, dt, callback=None) -> Result:
-        from problems.spec import initial_guess, transcribe
+    def run(self) -> None:
+        self._job.run()
 
-        self.check_integrator(integrator)
-        ocp = transcribe(spec, integrator, dt)
-        xs0, us0 = initial_guess(spec, ocp)
-        lift = self.lift_implicit and not getattr(integrator, "explicit", False)
-        try:
-            return solve_nlp(ocp, xs0, us0, self.plugin, lift=lift, graph=self.graph, max_iter=self.max_iter,
-                             tol=self.tol, solver_options=self.solver_options, callback=callback, name=self.name)
-        except RuntimeError as exc:
-            return Result(status="error", xs=xs0, us=us0, iterations=0, message=f"{type(exc).__name__}: {exc}",
-                          solver=self.name)
+    def result(self) -> Result:
+        return self._job.result()
 
 
 class Ipopt(_NLPSolver):

@@ -50,7 +50,7 @@ def setup(seed: int, integrator: str, dt: float = DT):
     spec, integ = spec_of(seed), INTEGRATORS[integrator]
     ocp = transcribe(spec, integ, dt, hard_as_penalty=True, penalty_weight=W_G)
     gn = ddp.ResidualGaussNewton(spec, ocp, dt, W_G)
-    return spec, ocp, gn, ddp.DDP().dynamics(spec, integ, dt)
+    return spec, ocp, gn, ddp.DDP().dynamics(ocp)
 
 
 def perturbed_guess(ocp, spec, scale=0.05, seed=0):
@@ -317,7 +317,7 @@ def test_config_file_instantiates_the_plugin():
 
     root = Path(__file__).resolve().parents[1] / "configs"
     solver = instantiate(OmegaConf.load(root / "solver" / "ddp.yaml"))
-    assert isinstance(solver, ddp.DDP) and solver.ddp_options == ddp.DDPOptions()
+    assert isinstance(solver, ddp.DDP) and solver.opt == ddp.DDPOptions()
     for integrator in ("euler", "rk4", "variational"):
         text = (root / "method" / f"ddp_{integrator}.yaml").read_text()
         assert "override /solver: ddp" in text and f"override /integrator: {integrator}" in text

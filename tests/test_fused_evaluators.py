@@ -11,6 +11,7 @@ import pytest
 from integrators.euler import SemiImplicitEuler
 from integrators.variational import ConstrainedVariationalIntegrator
 from problems import solo8_bowing, ur5_waypoints
+from problems.fused import fused_derivatives, trial_evaluator
 from problems.spec import initial_guess, transcribe
 from solvers import iddp
 from solvers import iddp_kernels as kernels
@@ -40,7 +41,7 @@ def test_fused_derivatives_equal_the_general_evaluation(iterate):
     ocp, xs, us, lams, lamT, *_ = iterate
     for exact in (True, False):
         ref = ocp.derivatives(xs, us, lams, lamT, exact)
-        got = ocp.fused_derivatives(exact)(xs, us, lams, lamT)
+        got = fused_derivatives(ocp, exact)(xs, us, lams, lamT)
         for name in FIELDS:
             # the same CasADi expressions (no BLAS: no OpenBLAS kernel choice), grouped into one call:
             # at most a reordering of short sums, a few u = 1.1e-16 relative; 1e-14 ≈ 90 u
@@ -50,7 +51,7 @@ def test_fused_derivatives_equal_the_general_evaluation(iterate):
 
 def test_trial_point_equals_integrate_then_values(iterate):
     ocp, xs, us, _, _, dxs, dus = iterate
-    trial = ocp.trial_evaluator()
+    trial = trial_evaluator(ocp)
     trial.set_direction(xs, dxs, us, dus)
     for alpha in (1.0, 0.25, 1e-3):
         v = trial(alpha)

@@ -12,6 +12,7 @@ import pytest
 from integrators.euler import SemiImplicitEuler
 from integrators.variational import ConstrainedVariationalIntegrator, VariationalIntegrator
 from problems import solo12_spin, ur5_waypoints
+from problems.dynamics_solve import policy_rollout
 from problems.spec import initial_guess, transcribe
 from solvers import iddp
 
@@ -52,7 +53,7 @@ def test_policy_rollout_closes_the_dynamics(case):
     name, spec, integ, dt, ocp, xs, us = case
     rng = np.random.default_rng(0)
     sp, nd, N, nu = ocp.space, ocp.n_dynamics, ocp.N, ocp.nu
-    roll = ocp.policy_rollout()
+    roll = policy_rollout(ocp)
     k = 0.05 * rng.standard_normal((N, nu))
     K = 0.01 * rng.standard_normal((N, nu, sp.ndx))
     a, A = np.zeros((N, sp.ndx)), np.zeros((N, sp.ndx, sp.ndx))
@@ -84,7 +85,7 @@ def test_policy_rollout_reports_a_failed_evaluation():
     an infinite or NaN residual on every stage instead of returning stale buffers as a solution."""
     name, spec, integ, dt, ocp, xs, us = _build("ur5_variational")
     sp, N = ocp.space, ocp.N
-    roll = ocp.policy_rollout()
+    roll = policy_rollout(ocp)
     z = np.zeros
     bad = xs[0].copy()
     bad[0] = np.nan

@@ -21,32 +21,46 @@ PLUGIN = textwrap.dedent('''
     from solvers.base import Solver
     from solvers.result import Result
 
-    class Boom(Solver):
-        name = "boom"
-        def solve_problem(self, spec, integrator, dt, callback=None):
-            callback({"iter": 0, "primal_residual": 1.5, "dual_residual": float("nan"), "mu": 10.0, "alpha": 1.0})
-            raise RuntimeError("solver blew up on purpose")
+    class _TestPlugin(Solver):
+        """Takes the YAML's options of whatever solver it replaces (solver._target_=...) and ignores them."""
+        def __init__(self, **options):
+            self.options = options
 
-    class ClaimsConvergence(Solver):
+    class Boom(_TestPlugin):
+        name = "boom"
+        def prepare(self, problem, callback=None):
+            self.callback = callback
+        def run(self):
+            self.callback({"iter": 0, "primal_residual": 1.5, "dual_residual": float("nan"), "mu": 10.0, "alpha": 1.0})
+            raise RuntimeError("solver blew up on purpose")
+        def result(self):
+            raise AssertionError("unreachable")
+
+    class ClaimsConvergence(_TestPlugin):
         """Returns the initial guess and says it converged."""
         name = "liar"
-        def solve_problem(self, spec, integrator, dt, callback=None):
-            from problems.spec import initial_guess, transcribe
-            ocp = transcribe(spec, integrator, dt)
-            xs, us = initial_guess(spec, ocp)
-            return Result("converged", xs, us, iterations=0,
+        def prepare(self, problem, callback=None):
+            self.guess = (problem.xs0, problem.us0)
+        def run(self):
+            pass
+        def result(self):
+            return Result("converged", *self.guess, iterations=0,
                           trace=[{"primal_residual": 0.0, "dual_residual": 0.0, "mu": float("nan"), "alpha": float("inf")}])
 
     class NeedsMissingLibrary(Solver):
         def __init__(self, **options):
             import not_an_installed_library_xyz  # noqa: F401
-
-        def solve_problem(self, spec, integrator, dt, callback=None):
+        def prepare(self, problem, callback=None):
             raise AssertionError("unreachable")
+        run = result = prepare
 
-    class BadShape(Solver):
+    class BadShape(_TestPlugin):
         name = "bad_shape"
-        def solve_problem(self, spec, integrator, dt, callback=None):
+        def prepare(self, problem, callback=None):
+            pass
+        def run(self):
+            pass
+        def result(self):
             return Result("converged", np.zeros((3, 4)), np.zeros((2, 1)), iterations=1)
 ''')
 

@@ -272,7 +272,7 @@ def test_iddp_converges_on_solo8_bowing():
     from solvers.iddp import IDDP
 
     spec = solo8_bowing.build()
-    res = IDDP(max_iter=100).solve_problem(spec, ConstrainedVariationalIntegrator(), 0.02)
+    res = IDDP(max_iter=100, compile=False).solve_problem(spec, ConstrainedVariationalIntegrator(), 0.02)
     assert res.status == "converged", res.message
     assert res.trace[-1]["primal_residual"] <= 1e-8
     r = spec.robot

@@ -1,0 +1,86 @@
+"""The plug-in contract (solvers/base.py): options as a dataclass whose defaults are the YAML's, the
+harness times `run()` only, and solvers see the OCP, never an integrator."""
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra.utils import get_class
+from omegaconf import OmegaConf
+
+import solvers.base as base
+from integrators.euler import SemiImplicitEuler
+from problems import acrobot
+from solvers.result import Result
+
+ROOT = Path(__file__).resolve().parents[1]
+SOLVER_YAMLS = sorted((ROOT / "configs" / "solver").glob("*.yaml"))
+
+
+def _composed(path: Path) -> dict:
+    """A solver YAML with its ``defaults`` (another solver YAML) merged under it."""
+    cfg = OmegaConf.load(path)
+    parents = [d for d in cfg.get("defaults", []) if isinstance(d, str) and d != "_self_"]
+    merged = OmegaConf.merge(*[_composed(path.parent / f"{p}.yaml") for p in parents], cfg) if parents else cfg
+    out = OmegaConf.to_container(merged)
+    out.pop("defaults", None)
+    return out
+
+
+@pytest.mark.parametrize("path", SOLVER_YAMLS, ids=lambda p: p.stem)
+def test_yaml_keys_are_options_and_base_yaml_defaults_are_the_dataclass_defaults(path):
+    cfg = _composed(path)
+    cls = get_class(cfg.pop("_target_"))
+    fields = {f.name: f for f in dataclasses.fields(cls.Options)}
+    assert set(cfg) <= set(fields), f"{path.name}: keys without an option: {sorted(set(cfg) - set(fields))}"
+    solver = cls(**cfg)  # validated on construction
+    assert dataclasses.asdict(solver.opt) == {**dataclasses.asdict(cls.Options()), **cfg}
+    if "defaults" not in OmegaConf.load(path):  # a base YAML: its values are the dataclass defaults
+        defaults = cls.Options()
+        for key, value in cfg.items():
+            assert getattr(defaults, key) == value, f"{path.name}: {key} = {value!r}, dataclass default {getattr(defaults, key)!r}"
+
+
+@pytest.mark.parametrize("path", SOLVER_YAMLS, ids=lambda p: p.stem)
+def test_a_bad_option_fails_on_construction_naming_it(path):
+    cls = get_class(_composed(path)["_target_"])
+    with pytest.raises(ValueError, match="not_an_option"):
+        cls(not_an_option=1)
+
+
+def test_solvers_do_not_import_or_inspect_integrators():
+    for f in sorted((ROOT / "solvers").glob("*.py")):
+        text = f.read_text()
+        assert not re.search(r"^\s*(from|import)\s+integrators", text, re.M), f"{f.name} imports integrators"
+        assert not re.search(r"integrator\.(explicit|step|residual|initial_state|state_space)\b", text), \
+            f"{f.name} inspects the integrator object"
+
+
+def test_the_harness_times_run_only(monkeypatch):
+    """A fake clock that only the plug-in's phases advance: the recorded solve time is run()'s alone."""
+    now = [0.0]
+    monkeypatch.setattr(base.time, "perf_counter", lambda: now[0])
+
+    class Plugin(base.Solver):
+        name = "clocked"
+        transcription = "native"
+
+        def prepare(self, problem, callback=None):
+            now[0] += 100.0  # model building, code generation: untimed
+            self.guess = (problem.xs0, problem.us0)
+
+        def run(self):
+            now[0] += 2.5
+
+        def result(self):
+            now[0] += 50.0  # post-processing: untimed
+            return Result("converged", *self.guess, iterations=1)
+
+    spec = acrobot.build()
+    res = Plugin().solve_problem(spec, SemiImplicitEuler(), 0.1)
+    assert res.timings["solve"] == 2.5
+    assert res.xs.shape == (round(spec.T / 0.1) + 1, spec.x0.size)
+    np.testing.assert_array_equal(res.xs[0], spec.x0)  # the shared guess: x0 held
