@@ -39,9 +39,10 @@ class ProblemSpec:
     def x0(self) -> np.ndarray:
         return np.concatenate([self.q0, self.v0])
 
-    def stages_of(self, term: Term, dt: float) -> list[int]:
-        """Stage indices of a term on the grid of step ``dt`` (``N`` is the terminal node)."""
-        N = horizon_steps(self.T, dt)
+    def stages_of(self, term: Term, dt: float, N: int | None = None) -> list[int]:
+        """Stage indices of a term on the grid of step ``dt`` (``N`` is the terminal node; pass it when
+        known, it is ``horizon_steps(T, dt)``)."""
+        N = horizon_steps(self.T, dt) if N is None else N
         if term.times == RUNNING:
             return list(range(N))
         out = []
@@ -67,6 +68,38 @@ def penalty_coefficient(term, hard_as_penalty: bool, penalty_weight: float) -> f
     """``c`` in a term's cost ``c‖r‖²``: a soft term costs ``w/2‖r‖²``; a hard term turned into a
     penalty costs ``w_g‖r‖²`` (paper eq. 32, no ½). Running terms are then scaled by Δt."""
     return penalty_weight if (term.hard and hard_as_penalty) else 0.5 * term.weight
+
+
+@dataclass(frozen=True)
+class ScheduledTerm:
+    """One term of a task on the grid of a time step: where it applies and what it costs there. The one
+    schedule the transcription, the DDP residual model and the Crocoddyl builder read."""
+
+    term: Term
+    running: tuple[int, ...]  #: running stages k < N where it applies
+    terminal: bool  #: it applies at the terminal node N
+    hard: bool  #: a constraint (equality, or a box when ``term.inequality``); False = a cost
+    coefficient: float  #: ``c`` of the cost ``c‖r‖²`` (``c‖r − Π(r)‖²`` for a box turned into a penalty)
+    dt_scaled: bool  #: at a running stage the cost is ``Δt c‖r‖²`` (a running integral), else ``c‖r‖²``
+
+    def running_weight(self, dt: float) -> float:
+        """The factor of ``‖r‖²`` at a running stage: ``c·Δt`` or ``c``."""
+        return self.coefficient * (dt if self.dt_scaled else 1.0)
+
+
+def term_schedule(spec: ProblemSpec, dt: float, *, hard_as_penalty: bool = False, penalty_weight: float = 600.0,
+                  N: int | None = None) -> list[ScheduledTerm]:
+    """Every term of ``spec`` on the grid of ``dt`` (``N = T/dt`` computed once), in the spec's order.
+    ``hard_as_penalty``: hard terms become the penalty ``w_g‖r‖²`` (paper eq. 32)."""
+    N = horizon_steps(spec.T, dt) if N is None else N
+    out = []
+    for term in spec.terms:
+        stages = spec.stages_of(term, dt, N)
+        out.append(ScheduledTerm(term=term, running=tuple(k for k in stages if k < N), terminal=N in stages,
+                                 hard=term.hard and not hard_as_penalty,
+                                 coefficient=penalty_coefficient(term, hard_as_penalty, penalty_weight),
+                                 dt_scaled=term.integral))
+    return out
 
 
 def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: bool = False,
@@ -95,12 +128,8 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
     fin_cost, fin_cons, fin_labels = 0, [], []
     p_run, p_fin = [dt_p], []  # symbolic parameter pieces
     stage_values = []  # (stage indices, column offset, values) to fill the numeric parameter arrays
-    for term in spec.terms:
-        stages = spec.stages_of(term, dt)
-        hard = term.hard and not hard_as_penalty
-        coef = penalty_coefficient(term, hard_as_penalty, penalty_weight)
-        running = [k for k in stages if k < N]
-        terminal = N in stages
+    for sched in term_schedule(spec, dt, hard_as_penalty=hard_as_penalty, penalty_weight=penalty_weight, N=N):
+        term, hard, coef, running, terminal = sched.term, sched.hard, sched.coefficient, list(sched.running), sched.terminal
         target = np.asarray(term.target, float).ravel()
         if running:
             flag, tgt = ca.SX.sym(f"{term.name}_on"), ca.SX.sym(f"{term.name}_tgt", target.size)
@@ -112,13 +141,9 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
             elif hard:
                 run_cons.append(flag * r)
                 run_labels += [term.name] * r.numel()
-            elif term.inequality:  # as a penalty: w_g‖r − Π_[lower, upper](r)‖², the distance to the box
-                lo, up = (ca.DM(b) for b in term.bounds(r.numel()))
-                scale = dt_p if term.integral else 1.0
-                run_cost = run_cost + flag * (coef * scale) * ca.sumsqr(r - ca.fmin(ca.fmax(r, lo), up))
-            else:
-                scale = dt_p if term.integral else 1.0
-                run_cost = run_cost + flag * (coef * scale) * ca.sumsqr(r)
+            else:  # a cost; a box as a penalty costs w_g‖r − Π_[lower, upper](r)‖², the distance to the box
+                scale = dt_p if sched.dt_scaled else 1.0
+                run_cost = run_cost + flag * (coef * scale) * ca.sumsqr(box_distance(term, r) if term.inequality else r)
             offset = sum(int(pp.numel()) for pp in p_run)
             p_run += [flag, tgt]
             stage_values.append((running, offset, np.concatenate([[1.0], target])))
@@ -168,6 +193,12 @@ def transcribe(spec: ProblemSpec, integrator, dt: float, *, hard_as_penalty: boo
         explicit_step=integrator.step(robot, spec, dt) if integrator.explicit else None,
         terminal_labels=fin_labels, name=spec.name, compile=compile, cache_dir=cache_dir,
     )
+
+
+def box_distance(term: Term, r):
+    """``r − Π_[lower, upper](r)`` (symbolic): zero inside the box, the signed excess outside."""
+    lo, up = (ca.DM(b) for b in term.bounds(r.numel()))
+    return r - ca.fmin(ca.fmax(r, lo), up)
 
 
 def initial_guess(spec: ProblemSpec, ocp: OCP) -> tuple[np.ndarray, np.ndarray]:

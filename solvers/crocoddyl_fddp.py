@@ -326,15 +326,16 @@ RK4_COST_MODES = ("node", "quadrature")
 
 
 # -- the shooting problem ----------------------------------------------------------------
-def node_terms(spec, dt: float) -> list[list]:
-    """For nodes 0..N, the terms active there."""
-    from problems.spec import horizon_steps
+def node_terms(spec, dt: float, penalty_weight: float = 600.0) -> list[list]:
+    """For nodes 0..N, the `problems.spec.ScheduledTerm` (hard terms as penalties) active there."""
+    from problems.spec import horizon_steps, term_schedule
 
     N = horizon_steps(spec.T, dt)
+    schedule = term_schedule(spec, dt, hard_as_penalty=True, penalty_weight=penalty_weight, N=N)
     nodes = [[] for _ in range(N + 1)]
-    for term in spec.terms:
-        for k in spec.stages_of(term, dt):
-            nodes[k].append(term)
+    for sched in schedule:
+        for k in sched.running + ((N,) if sched.terminal else ()):
+            nodes[k].append(sched)
     return nodes
 
 
@@ -359,7 +360,7 @@ def build_problem(spec, integrator_name: str, dt: float, *, penalty_weight: floa
     state = crocoddyl.StateMultibody(robot.model)
     actuation = _make_actuation(robot, state)
     nu = actuation.nu
-    nodes = node_terms(spec, dt)
+    nodes = node_terms(spec, dt, penalty_weight)
     N = len(nodes) - 1
     compiled = {}  # term name -> CrocoTerm (a residual model can be shared by nodes)
 
@@ -367,7 +368,8 @@ def build_problem(spec, integrator_name: str, dt: float, *, penalty_weight: floa
         costs = crocoddyl.CostModelSum(state, nu)
         constraints = crocoddyl.ConstraintModelManager(state, nu) if hard_as == "constraint" else None
         u_box = None
-        for term in nodes[k] if with_costs else []:
+        for sched in nodes[k] if with_costs else []:
+            term = sched.term
             if k == N and term.uses_control:
                 raise ValueError(f"term {term.name!r} depends on the control and cannot apply at t = T")
             if term.name not in compiled:
@@ -383,9 +385,11 @@ def build_problem(spec, integrator_name: str, dt: float, *, penalty_weight: floa
             if term.inequality and control_limits and is_control_box(term):
                 u_box = term.bounds(nu)
                 continue
-            w = 2.0 * penalty_weight if term.hard else term.weight  # eq. 32 has no ½, Crocoddyl's activation has
-            if k < N and not term.integral:
-                w = w / dt  # point term at a running node: undo IntegratedActionModel's dt
+            # the schedule's c‖r‖² is Crocoddyl's w·½‖r‖² (its activation has the ½), times dt at a running node
+            # (IntegratedActionModel): w = 2c, divided by dt for a point term at a running node
+            w = 2.0 * sched.coefficient
+            if k < N and not sched.dt_scaled:
+                w = w / dt
             model = _box_cost_model(state, term, ct) if term.inequality else _cost_model(state, ct)
             costs.addCost(term.name, model, float(w))
         if constraints is not None:

@@ -72,7 +72,7 @@ from problems.buffered import BufferedFunction
 from problems.dynamics_solve import StageNewton
 from problems.fused import fused_derivatives
 from problems.ocp import OCP
-from problems.spec import penalty_coefficient
+from problems.spec import box_distance, term_schedule
 from problems import validation as check
 from solvers.base import Problem, Solver, SolverOptions
 from solvers.iddp_kernels import cho_solve, cho_solve_inplace, cholesky_inplace
@@ -167,9 +167,9 @@ class ResidualGaussNewton:
     coordinates; likewise ``h'' ≈ 2 J_{R_N}ᵀ J_{R_N}`` at the terminal node.
 
     The residuals are the spec's own terms, weighted exactly as
-    ``transcribe(..., hard_as_penalty=True)`` weights them (hard: ``w_g``; soft: ``w/2``, times
-    ``dt`` when running); the constructor checks ``Σ‖R‖² = ℓ`` on the initial guess, and
-    tests/test_ddp.py at random points, so the two cannot drift apart unnoticed.
+    ``transcribe(..., hard_as_penalty=True)`` weights them: both read `problems.spec.term_schedule`
+    (hard: ``w_g``; soft: ``w/2``, times ``dt`` when running); tests/test_ddp.py checks ``Σ‖R‖² = ℓ``
+    with `check` at random points.
     """
 
     def __init__(self, spec, ocp: OCP, dt: float, penalty_weight: float):
@@ -179,24 +179,19 @@ class ResidualGaussNewton:
         xe, ue = sp.integrate_sym(x, dx), u + du
         q, v = xe[:nq], xe[nq:nq + nv]
         run, fin, wsyms, weights = [], [], [], []
-        for term in spec.terms:
-            stages = spec.stages_of(term, dt)
-            coef = penalty_coefficient(term, True, penalty_weight)
+        for sched in term_schedule(spec, dt, hard_as_penalty=True, penalty_weight=penalty_weight, N=N):
+            term = sched.term
             target = ca.DM(np.asarray(term.target, float).ravel())
-            running = [k for k in stages if k < N]
-            if running:  # per-stage weight √(c·scale) on the active stages, 0 elsewhere
+            if sched.running:  # per-stage weight √(c·scale) on the active stages, 0 elsewhere
                 w = ca.SX.sym(f"{term.name}_w")
                 wsyms.append(w)
                 r = term.residual(robot, q, v, ue, target)
-                if term.inequality:  # the penalty w_g‖r − Π(r)‖² (problems/spec.py:transcribe)
-                    lo, up = (ca.DM(b) for b in term.bounds(r.numel()))
-                    r = r - ca.fmin(ca.fmax(r, lo), up)
-                run.append(w * r)
+                run.append(w * (box_distance(term, r) if term.inequality else r))
                 col = np.zeros(N)
-                col[running] = math.sqrt(coef * (dt if term.integral else 1.0))
+                col[list(sched.running)] = math.sqrt(sched.running_weight(dt))
                 weights.append(col)
-            if N in stages:
-                fin.append(math.sqrt(coef) * term.residual(robot, q, v, ca.DM.zeros(nu), target))
+            if sched.terminal:
+                fin.append(math.sqrt(sched.coefficient) * term.residual(robot, q, v, ca.DM.zeros(nu), target))
         self.W = np.stack(weights, axis=1) if weights else np.zeros((N, 0))
         z = ca.vertcat(dx, du)
         R = ca.vertcat(*run) if run else ca.SX(0, 1)
@@ -209,8 +204,6 @@ class ResidualGaussNewton:
         self.stage = BufferedFunction(stage.map(N), N)
         self.term = BufferedFunction(ocp.maybe_compiled(ca.Function("gn_term", [x], [ca.densify(GT)])))
         self.dims = (N, ndx, nu)
-        xs, us = _guess(spec, ocp)
-        self.check(ocp, xs, us)
 
     def __call__(self, xs, us):
         """``(ℓ_t (N,), h, G_t (N, ndx+nu, ndx+nu), G_N (ndx, ndx))``."""
@@ -229,12 +222,6 @@ class ResidualGaussNewton:
         if not err <= scale:
             raise RuntimeError(f"the residual Gauss–Newton model does not reproduce the transcription's cost "
                                f"(error {err:.3e}): did problems/spec.py:transcribe change its weighting?")
-
-
-def _guess(spec, ocp):
-    from problems.spec import initial_guess
-
-    return initial_guess(spec, ocp)
 
 
 def linearize(ocp: OCP, xs: np.ndarray, us: np.ndarray, gn: ResidualGaussNewton | None = None) -> Linearization:
