@@ -61,28 +61,34 @@ class Method:
     integrator: str
 
 
-#: the paper's rows, in the paper's order
-PAPER_METHODS = (
-    Method("iddp_euler", "IDDP", "Euler", "iddp", "euler"),
-    Method("iddp_variational", "IDDP", "Variational", "iddp", "variational"),
-    Method("croco_euler", "Croco", "Euler", "crocoddyl_fddp", "euler"),
-    Method("croco_rk4", "Croco", "RK4", "crocoddyl_fddp", "rk4"),
-)
-#: peers on the same grid (not in the paper): extra rows of the report
-PEER_METHODS = (
-    # the suite's IDDP variant (solver=iddp_feasible, PROTOCOL.md "IDDP with a feasible rollout"): same
-    # backward pass (eq. 17), feasible rollout; beside the paper's IDDP rows, which stay the paper's §II method
-    Method("iddp_feasible_euler", "IDDP, feasible rollout", "Euler", "iddp_feasible", "euler"),
-    Method("iddp_feasible_variational", "IDDP, feasible rollout", "Variational", "iddp_feasible", "variational"),
-    Method("csqp_euler", "CSQP", "Euler", "csqp", "euler"),
-    Method("ipopt_euler", "IPOPT", "Euler", "ipopt", "euler"),
-    Method("ipopt_variational", "IPOPT", "Variational", "ipopt", "variational"),
-    Method("fatrop_euler", "FATROP", "Euler", "fatrop", "euler"),
-    Method("fatrop_variational", "FATROP", "Variational", "fatrop", "variational"),
-    Method("ddp_euler", "DDP (ours)", "Euler", "ddp", "euler"),
-    Method("ddp_rk4", "DDP (ours)", "RK4", "ddp", "rk4"),
-    Method("ddp_variational", "DDP (ours)", "Variational", "ddp", "variational"),
-)
+METHOD_DIR = ROOT / "configs" / "method"
+
+
+def load_methods(method_dir: Path = METHOD_DIR) -> dict[str, tuple[Method, ...]]:
+    """``{group: methods in order}`` from the method YAMLs that carry a ``table_row`` (the solver and
+    integrator from their ``override /solver`` and ``override /integrator`` defaults): adding a method's
+    YAML adds its row."""
+    from omegaconf import OmegaConf
+
+    groups: dict[str, list[tuple[int, Method]]] = {}
+    for path in sorted(Path(method_dir).glob("*.yaml")):
+        cfg = OmegaConf.to_container(OmegaConf.load(path))
+        row = cfg.get("table_row")
+        if not row:
+            continue
+        picks = {k.split("/")[-1]: v for entry in cfg.get("defaults", []) if isinstance(entry, dict)
+                 for k, v in entry.items()}
+        m = Method(path.stem, str(row["label"]), str(row["integrator_label"]), picks["solver"], picks["integrator"])
+        groups.setdefault(str(row["group"]), []).append((int(row["order"]), m))
+    return {g: tuple(m for _, m in sorted(ms, key=lambda om: (om[0], om[1].name))) for g, ms in groups.items()}
+
+
+_METHODS = load_methods()
+#: the paper's rows, in the paper's order (configs/method/*.yaml with ``table_row.group: paper``)
+PAPER_METHODS = _METHODS.get("paper", ())
+#: peers on the same grid (not in the paper): extra rows of the report (``table_row.group: peer``); the suite's
+#: IDDP variant (solver=iddp_feasible) among them, beside the paper's IDDP rows, which stay the §II method
+PEER_METHODS = _METHODS.get("peer", ())
 
 
 @dataclass

@@ -243,3 +243,18 @@ def test_published_values_in_the_right_cells():
     assert tables.parse_published(published_cell("table3", "IDDP", "Variational", "100 ms")) == (3.09, 1.88)
     assert tables.parse_published(published_cell("table3", "IDDP", "Euler", "10 ms")) == (5.81, 3.35)
     assert tables.parse_published(published_cell("table3", "Croco", "RK4", "50 ms")) is None
+
+
+def test_a_method_yaml_with_a_table_row_is_a_table_row(tmp_path):
+    """Adding a method is its YAML: the tables read their rows from configs/method/*.yaml."""
+    (tmp_path / "mine_rk4.yaml").write_text(
+        "# @package _global_\ndefaults:\n  - override /solver: mine\n  - override /integrator: rk4\n"
+        'table_row: {label: "Mine", integrator_label: RK4, group: peer, order: 2}\n')
+    (tmp_path / "other_euler.yaml").write_text(
+        "# @package _global_\ndefaults:\n  - override /solver: other\n  - override /integrator: euler\n"
+        'table_row: {label: "Other", integrator_label: Euler, group: peer, order: 1}\n')
+    (tmp_path / "hidden.yaml").write_text("# @package _global_\ndefaults:\n  - override /solver: x\n")
+    groups = tables.load_methods(tmp_path)
+    assert list(groups) == ["peer"]
+    assert [(m.name, m.label, m.solver, m.integrator) for m in groups["peer"]] == [
+        ("other_euler", "Other", "other", "euler"), ("mine_rk4", "Mine", "mine", "rk4")]
