@@ -297,13 +297,33 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
                      f"{sum(1 for x in r if x == 1.0)}, within 2× best on {sum(1 for x in r if x <= 2)} "
                      f"({sum(1 for x in r if x <= 2) / n:.0%})")
     lines += ["", "## Headline", ""]
+    # one line per headline number, `key: value`, so a script can read them back
     for lab in ("iddp_euler", "iddp_variational"):
-        if (lab, 100) in ratio_at:
-            name = {"iddp_euler": "IDDP-Euler", "iddp_variational": "IDDP-variational"}[lab]
-            lines.append(f"per-iteration ratio {name} / Crocoddyl-FDDP-Euler at N=100: {ratio_at[(lab, 100)]:.3f}")
+        name = {"iddp_euler": "IDDP-Euler", "iddp_variational": "IDDP-variational"}[lab]
+        for n in sorted(n for (la, n) in ratio_at if la == lab and isinstance(n, int)):
+            lines.append(f"per-iteration ratio {name} / Crocoddyl-FDDP-Euler at N={n}: {ratio_at[(lab, n)]:.3f}")
             lines.append("")
+    for s in solo or []:
+        lines.append(f"{s['problem']} ms per iteration: {s['per_iter_s'] * 1e3:.3f}")
+        lines.append("")
     lines += ["Figures: " + ", ".join(f"`{fig_dir}/{f}`" for f in files), ""]
     return "\n".join(lines)
+
+
+def bench_entries(cfg: dict, method_dir: Path | None = None) -> dict[str, dict]:
+    """``{label: {solver, integrator, options}}``: every method of the registry groups ``cfg["methods"]``
+    (runners/methods.py; a new method YAML with a ``table_row`` is benchmarked with no other edit), with
+    ``cfg["options"][label]`` as solver overrides; or ``cfg["entries"]`` when given explicitly."""
+    from runners import methods
+
+    if cfg.get("entries"):
+        return dict(cfg["entries"])
+    groups = methods.load_methods(method_dir or methods.METHOD_DIR)
+    out = {}
+    for group in cfg.get("methods", methods.GROUPS):
+        for m in groups.get(group, ()):
+            out[m.name] = {"solver": m.solver, "integrator": m.integrator, "options": (cfg.get("options") or {}).get(m.name)}
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -332,6 +352,7 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(f"[bench {time.perf_counter() - t0:7.1f}s] {msg}", flush=True)
 
+    cfg["entries"] = bench_entries(cfg)
     entries = {lab: (plugin("solver", e["solver"], e.get("options")), plugin("integrator", e["integrator"]))
                for lab, e in cfg["entries"].items()}
     labels, ref = list(entries), cfg["reference"]

@@ -57,12 +57,25 @@ _watcher: dict[str, Any] = {}
 
 # -- pure helpers (tested) ---------------------------------------------------------------------------
 
+def _resolved(value):
+    """A sweep value with its interpolations resolved (``${methods:paper}``, runners/methods.py)."""
+    if isinstance(value, str) and "${" in value:
+        from runners import methods
+
+        methods.register_resolver()
+        try:
+            return OmegaConf.create({"v": value})["v"]
+        except Exception:  # noqa: BLE001 — an interpolation only the running app can resolve
+            return value
+    return value
+
+
 def sweep_size(params: dict[str, str] | None, overrides: list[str]) -> int | None:
     """Number of jobs Hydra's basic sweeper makes of ``hydra.sweeper.params`` + command-line
     ``overrides`` (later wins per key); None if an override cannot be enumerated."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    lines = [f"{k}={v}" for k, v in (params or {}).items()] + list(overrides)
+    lines = [f"{k}={_resolved(v)}" for k, v in (params or {}).items()] + list(overrides)
     try:
         parsed = OverridesParser.create().parse_overrides(lines)
     except Exception:  # noqa: BLE001 — e.g. an interval sweep for another sweeper

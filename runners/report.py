@@ -225,9 +225,10 @@ def aggregate_section(df: pd.DataFrame) -> list[str]:
                  "*solved*: the strict score (converged and every hard constraint met). Shifted geometric means "
                  f"(shift {aggregate.SHIFT_ITERATIONS:g} iterations, {aggregate.SHIFT_TIME_S:g} s) count a run "
                  f"that did not converge at the limit ({aggregate.ITER_LIMIT} iterations, the slowest observed "
-                 "solve time) and a converged one at its real count. Times are solve times: each plug-in times its "
-                 "own solve call, without transcribing the problem or loading compiled code; the wall time (the "
-                 "whole plug-in call, building included) is beside it. Medians of times are measured, failures "
+                 "solve time) and a converged one at its real count. Times are solve times: the harness times each "
+                 "plug-in's run(), without transcribing the problem, building its model or loading compiled code "
+                 "(records made before the plug-in contract were timed by the plug-in, over the same span); the wall "
+                 "time (the whole plug-in call, building included) is beside it. Medians of times are measured, failures "
                  "included as they ran.")
     lines += ["", md_table(["method", "runs", "converged", "median iterations (converged)", "not converged",
                             "solved (strict)", "errors", "sgm iterations", "sgm solve time [s]",

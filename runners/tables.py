@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from runners import collect
+from runners import collect, methods
 from runners.records import ROOT
 
 #: Δt of the paper's tables [s] (columns)
@@ -50,45 +50,13 @@ TABLES_DIR = ROOT / "paper" / "tables"
 PUBLISHED_DIR = ROOT / "paper" / "published"
 
 
-@dataclass(frozen=True)
-class Method:
-    """One row of the paper's tables: ``configs/method/<name>.yaml`` = (solver, integrator)."""
-
-    name: str
-    label: str  # the paper's "Method" column
-    integrator_label: str  # the paper's "integrator" column
-    solver: str
-    integrator: str
-
-
-METHOD_DIR = ROOT / "configs" / "method"
-
-
-def load_methods(method_dir: Path = METHOD_DIR) -> dict[str, tuple[Method, ...]]:
-    """``{group: methods in order}`` from the method YAMLs that carry a ``table_row`` (the solver and
-    integrator from their ``override /solver`` and ``override /integrator`` defaults): adding a method's
-    YAML adds its row."""
-    from omegaconf import OmegaConf
-
-    groups: dict[str, list[tuple[int, Method]]] = {}
-    for path in sorted(Path(method_dir).glob("*.yaml")):
-        cfg = OmegaConf.to_container(OmegaConf.load(path))
-        row = cfg.get("table_row")
-        if not row:
-            continue
-        picks = {k.split("/")[-1]: v for entry in cfg.get("defaults", []) if isinstance(entry, dict)
-                 for k, v in entry.items()}
-        m = Method(path.stem, str(row["label"]), str(row["integrator_label"]), picks["solver"], picks["integrator"])
-        groups.setdefault(str(row["group"]), []).append((int(row["order"]), m))
-    return {g: tuple(m for _, m in sorted(ms, key=lambda om: (om[0], om[1].name))) for g, ms in groups.items()}
-
-
-_METHODS = load_methods()
 #: the paper's rows, in the paper's order (configs/method/*.yaml with ``table_row.group: paper``)
-PAPER_METHODS = _METHODS.get("paper", ())
+PAPER_METHODS = methods.PAPER
 #: peers on the same grid (not in the paper): extra rows of the report (``table_row.group: peer``); the suite's
 #: IDDP variant (solver=iddp_feasible) among them, beside the paper's IDDP rows, which stay the §II method
-PEER_METHODS = _METHODS.get("peer", ())
+PEER_METHODS = methods.PEER
+Method = methods.Method
+load_methods = methods.load_methods
 
 
 @dataclass

@@ -5,7 +5,7 @@ A plug-in is one module + one YAML (``configs/solver/<name>.yaml`` with ``_targe
 * ``Options``: a dataclass holding every key of the YAML (defaults equal to the YAML's, checked by
   tests/test_solver_contract.py), validated when the plug-in is constructed: a bad value fails before
   any work, naming its key (``solver.<key>``);
-* ``integrators``: the integrator names it accepts (None = any), ``transcription``: how the harness
+* ``schemes``: the integration schemes (integrator names) it accepts (None = any), ``transcription``: how the harness
   hands it the task — ``hard`` (the implicit OCP with hard constraints), ``penalty`` (hard terms as
   ``w_g‖r‖²``, eq. 32) or ``native`` (the solver builds its own model from the task: Crocoddyl, CSQP);
 * ``prepare(problem, callback)``: everything before the first iteration (building models, code
@@ -73,7 +73,7 @@ class Solver(ABC):
     #: hard task constraints are handled as quadratic penalties (the harness still measures them)
     penalty: bool = False
     #: integrator names this solver accepts (None = any)
-    integrators: tuple[str, ...] | None = None
+    schemes: tuple[str, ...] | None = None
     #: how the harness transcribes the task for this solver (`TRANSCRIPTIONS`)
     transcription: str = "hard"
     #: the options dataclass (a `SolverOptions`)
@@ -84,8 +84,8 @@ class Solver(ABC):
         self.options = self.opt.as_dict()
 
     def check_integrator(self, integrator) -> None:
-        if self.integrators is not None and integrator.name not in self.integrators:
-            raise ValueError(f"solver {self.name!r} supports integrator in {list(self.integrators)}, "
+        if self.schemes is not None and integrator.name not in self.schemes:
+            raise ValueError(f"solver {self.name!r} supports integrator in {list(self.schemes)}, "
                              f"got {integrator.name!r}")
 
     def transcribe_options(self) -> dict:

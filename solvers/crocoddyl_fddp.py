@@ -3,7 +3,7 @@
 The problem spec's terms are compiled into a *native* Crocoddyl shooting problem:
 ``StateMultibody``, free forward dynamics (``DifferentialActionModelFreeFwdDynamics``)
 with the robot's actuation, one cost manager per node, integrated at ``dt`` with
-``IntegratedActionModelEuler`` (semi-implicit Euler, same as ``integrators/euler.py``)
+``IntegratedActionModelEuler`` (semi-implicit Euler, the same scheme as the suite's ``euler``)
 or Crocoddyl's RK4. Hard terms become penalties ``w_g ‖r‖²`` (paper eq. 32, no ½)
 with ``w_g = penalty_weight``: exactly what ``transcribe(..., hard_as_penalty=True,
 penalty_weight=w_g)`` builds. Crocoddyl's quadratic activation is ``½‖r‖²``, so the
@@ -495,7 +495,7 @@ class CrocoddylFDDP(Solver):
     name = "crocoddyl_fddp"
     penalty = True
     transcription = "native"
-    integrators = ("euler", "rk4")
+    schemes = ("euler", "rk4")
     Options = CrocoddylOptions
 
     def build(self, spec, integrator_name: str, dt):

@@ -90,7 +90,7 @@ class CSQP(Solver):
     name = "csqp"
     penalty = False
     transcription = "native"
-    integrators = ("euler",)
+    schemes = ("euler",)
     Options = CSQPOptions
 
     def build(self, spec, integrator_name: str, dt):

@@ -106,8 +106,8 @@ class DDPOptions(SolverOptions):
     n_alphas: int = 10  #: line search α = 2^-i, i < n_alphas
     #: cost Hessian: residual (Gauss–Newton 2JᵀJ of the cost residuals, Crocoddyl's) | cost (exact ℓ'')
     hessian: str = "residual"
-    newton_tol: float = 1e-10  #: implicit integrators: ‖F‖∞ tolerance of the per-stage Newton solve
-    newton_max_iter: int = 50  #: implicit integrators: Newton iterations per stage (per attempt)
+    newton_tol: float = 1e-10  #: implicit schemes: ‖F‖∞ tolerance of the per-stage Newton solve
+    newton_max_iter: int = 50  #: implicit schemes: Newton iterations per stage (per attempt)
     backend: str = "numba"  #: backward pass: numba (compiled loops) | numpy (reference)
     verbose: bool = False
     print_every: int = 1
@@ -667,7 +667,7 @@ class DDP(Solver):
         return dict(compile=self.opt.compile, cache_dir=self.opt.cache_dir)
 
     def dynamics(self, ocp: OCP):
-        """The OCP's step map ``φ`` (explicit integrators) or a Newton solve of its dynamics rows (implicit ones)."""
+        """The OCP's step map ``φ`` (explicit schemes) or a Newton solve of its dynamics rows (implicit ones)."""
         if ocp.explicit_step is not None:
             return ocp.explicit_step
         return StageNewton(ocp, tol=self.opt.newton_tol, max_iter=self.opt.newton_max_iter)

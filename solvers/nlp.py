@@ -15,7 +15,7 @@ structure detection needs: its gap-closing rows must read ``x_{k+1} − φ(x_k, 
 hence the sign flip of ``F = φ ⊖ y`` (the multipliers reported in ``Result.lams``
 are converted back to the OCP's sign convention ``ℓ + λᵀc``).
 
-Implicit integrators (the OCP has no ``explicit_step``, e.g. the variational
+Implicit schemes (the OCP has no ``explicit_step``, e.g. the variational
 integrator) have no ``x_{k+1} − φ(x_k, u_k)`` form; for FATROP the next state is then
 *lifted*: stage ``k`` gets the extra control ``w_k``, the gap-closing row is
 ``x_{k+1} − w_k = 0`` and ``F(x_k, u_k, w_k) = 0`` becomes a path constraint. IPOPT
@@ -292,7 +292,7 @@ class _NLPSolver(Solver):
     """Shared plug-in body: implicit transcription with hard constraints, any integrator."""
 
     plugin: str = ""
-    #: FATROP needs x_{k+1} − φ(x_k, u_k) rows: lift implicit integrators
+    #: FATROP needs x_{k+1} − φ(x_k, u_k) rows: lift implicit schemes
     lift_implicit: bool = False
     Options = NLPOptions
 

@@ -54,6 +54,7 @@ def test_a_bad_option_fails_on_construction_naming_it(path):
 def test_solvers_do_not_import_or_inspect_integrators():
     for f in sorted((ROOT / "solvers").glob("*.py")):
         text = f.read_text()
+        assert "integrators" not in text, f"{f.name} names the integrators package"
         assert not re.search(r"^\s*(from|import)\s+integrators", text, re.M), f"{f.name} imports integrators"
         assert not re.search(r"integrator\.(explicit|step|residual|initial_state|state_space)\b", text), \
             f"{f.name} inspects the integrator object"

@@ -6,18 +6,13 @@ bench:
   seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
   dts: [0.01, 0.02, 0.05, 0.1]
   repeats: 3                # timed repetitions per (instance, solver); the median is reported
-  reference: croco_fddp_euler   # ratios are against this entry, measured in the same run
-  entries:                  # label: solver config file + overrides, integrator config file
-    iddp_euler:        {solver: iddp, integrator: euler, options: {compile: true}}
-    iddp_variational:  {solver: iddp, integrator: variational, options: {compile: true}}
-    croco_fddp_euler:  {solver: crocoddyl_fddp, integrator: euler}
-    croco_fddp_rk4:    {solver: crocoddyl_fddp, integrator: rk4}
-    csqp_euler:        {solver: csqp, integrator: euler}
-    ipopt_euler:       {solver: ipopt, integrator: euler}
-    fatrop_euler:      {solver: fatrop, integrator: euler}
-  slow_entries: [ipopt_euler, fatrop_euler]   # one repetition and seeds 0-4 only (seconds per solve)
-  scaling:                  # time per iteration vs N on UR5 seed 0, T = 1 s (dt = T / N)
-    entries: [iddp_euler, iddp_variational, croco_fddp_euler]
+  reference: croco_euler    # ratios are against this entry, measured in the same run
+  methods: [paper, peer]    # the entries: every configs/method/*.yaml of these table_row groups (runners/methods.py);
+                            # `entries: {label: {solver, integrator, options}}` instead lists them by hand
+  options: {}               # per-method solver overrides, e.g. {ddp_euler: {compile: true}}
+  slow_entries: [ipopt_euler, ipopt_variational, fatrop_euler, fatrop_variational]   # one repetition and seeds 0-4 only
+  scaling:                  # time per iteration vs N on UR5 seed 0 with the task's T (dt = T / N)
+    entries: [iddp_euler, iddp_variational, croco_euler]
     N: [10, 20, 50, 100, 200, 500, 1000]
   solo:                     # IDDP on the Solo tasks (no peer supports the contact transcription)
     - {problem: solo8_bowing, integrator: variational_constrained, dt: 0.02}

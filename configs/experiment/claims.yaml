@@ -17,6 +17,6 @@ hydra:
   sweeper:
     params:
       protocol: regularized,paper,workspace
-      method: iddp_euler,iddp_variational,croco_euler,croco_rk4
+      method: ${methods:paper}   # every configs/method/*.yaml with table_row.group: paper (runners/methods.py)
       dt: 0.01,0.02,0.05,0.1
       seed: range(0,100)   # make claims sets it from CLAIMS_SEEDS

@@ -8,4 +8,4 @@ defaults:
 hydra:
   sweeper:
     params:
-      method: iddp_feasible_euler,iddp_feasible_variational,csqp_euler,ipopt_euler,ipopt_variational,fatrop_euler,fatrop_variational,ddp_euler,ddp_rk4,ddp_variational
+      method: ${methods:peer}   # every configs/method/*.yaml with table_row.group: peer (runners/methods.py)

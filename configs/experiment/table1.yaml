@@ -16,6 +16,6 @@ replay: mujoco   # replay every plan in MuJoCo (Table 4); not part of the record
 hydra:
   sweeper:
     params:
-      method: iddp_euler,iddp_variational,croco_euler,croco_rk4
+      method: ${methods:paper}   # every configs/method/*.yaml with table_row.group: paper (runners/methods.py)
       dt: 0.01,0.02,0.05,0.1
       seed: range(10)
