@@ -63,9 +63,9 @@ tables: $(STAMP) gl
 	  else echo "[warning] experiment $$e stopped (exit $$?): its missing runs show as 'not run'"; fi; \
 	done; \
 	echo "== make tables: collect, tables, figures, report"; \
-	$(PY) -m runners.collect && $(PY) -m runners.tables > /dev/null && $(PY) -m runners.figures \
-	  && { $(PY) -m runners.motion_figures --paper || true; } \
-	  && $(PY) -m runners.report && cat paper/tables/table1.md; \
+	$(PY) -m runners.reporting.collect && $(PY) -m runners.reporting.tables > /dev/null && $(PY) -m runners.reporting.figures \
+	  && { $(PY) -m runners.physics.motion_figures --paper || true; } \
+	  && $(PY) -m runners.reporting.report && cat paper/tables/table1.md; \
 	status=$$?; echo "make tables: $$(( $$(date +%s) - start )) s (experiments: $(EXPERIMENTS))"; exit $$status
 
 ## make claims: the claims of §IV over CLAIMS_SEEDS (START:STOP, default 0:100): runs what is not cached
@@ -80,14 +80,14 @@ claims: $(STAMP)
 	done; \
 	$(PY) -m runners.solve -m +experiment=claims "seed=range($$first,$$stop)" $(ARGS) \
 	  || echo "[warning] the claims sweep stopped (exit $$?): its missing runs count as 'not run'"; \
-	$(PY) -m runners.collect && $(PY) -m runners.claims --seeds $(CLAIMS_SEEDS) \
+	$(PY) -m runners.reporting.collect && $(PY) -m runners.reporting.claims --seeds $(CLAIMS_SEEDS) \
 	  --out paper/tables/claims_seeds_$$first-$$stop.md; \
 	status=$$?; echo "make claims: $$(( $$(date +%s) - start )) s (seeds $(CLAIMS_SEEDS))"; exit $$status
 
 ## make report: the claims table (paper/tables/claims.md, the paper's seeds) and paper/REPORT.md from the
-## collected runs, solving nothing; `python -m runners.reference report` does the same from results/reference/.
+## collected runs, solving nothing; `python -m runners.reporting.reference report` does the same from results/reference/.
 report: $(STAMP)
-	$(PY) -m runners.collect && $(PY) -m runners.claims && $(PY) -m runners.report
+	$(PY) -m runners.reporting.collect && $(PY) -m runners.reporting.claims && $(PY) -m runners.reporting.report
 
 ## make sweep ARGS='...': any Hydra multirun of runners.solve, e.g.
 ##   make sweep ARGS="+experiment=table1 seed='range(20)' dt=0.01,0.025"
@@ -96,7 +96,7 @@ sweep: $(STAMP)
 
 ## make collect: gather results/records/*.json into results/runs.parquet
 collect: $(STAMP)
-	$(PY) -m runners.collect
+	$(PY) -m runners.reporting.collect
 
 clean:
 	rm -rf outputs multirun results/records results/runs.parquet

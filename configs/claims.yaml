@@ -1,6 +1,6 @@
-# The claims of the paper's §IV checked by runners/claims.py: the runs each claim reads and the thresholds of
+# The claims of the paper's §IV checked by runners/reporting/claims.py: the runs each claim reads and the thresholds of
 # its verdict rule. The rules themselves are written in paper/PROTOCOL.md ("Claims and verdict rules");
-# change a number here and the verdicts follow, change a rule there and in runners/claims.py together.
+# change a number here and the verdicts follow, change a rule there and in runners/reporting/claims.py together.
 
 problem: ur5_waypoints             # the task of C1-C4
 dts: [0.01, 0.02, 0.05, 0.1]       # time steps of C1-C4 [s]: the paper's grid (a claim "at every dt" needs all)

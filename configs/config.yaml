@@ -17,8 +17,8 @@ max_stages: 5000   # ceiling on N = problem.T/dt (the paper's grids and make ben
 force: false      # recompute even when results/records/<key>.json holds a (non-error) record
 records_dir: ${hydra:runtime.cwd}/results/records   # the records cache, one <key>.json (+ .npz) per run
 replay: none      # physical check: none | mujoco (replay the solution in MuJoCo at 1 ms, with the solver's
-                  # feedback gains and feedforward-only; adds `replay` metrics to the record, runners/replay.py)
-viz: none         # none | rerun (write trajectory.rrd next to the record; open: python -m runners.view <run dir>)
+                  # feedback gains and feedforward-only; adds `replay` metrics to the record, runners/physics/replay.py)
+viz: none         # none | rerun (write trajectory.rrd next to the record; open: python -m runners.physics.view <run dir>)
 
 # Sweeps (-m) print one progress line per finished run: done/total, failures, ETA (runners/progress.py).
 hydra:

@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: that solve, score and replay a run. Reporting code (tables, figures, report, progress,
 #: regress, bench) is deliberately left out: editing a table format must not invalidate the cache.
 SOURCE_DIRS = ("problems", "integrators", "solvers", "runners/solve.py", "runners/metrics.py", "runners/records.py",
-               "runners/replay.py", "runners/mujoco_model.py")
+               "runners/physics/replay.py", "runners/physics/mujoco_model.py")
 #: the numeric stack: packages that compute a record (dynamics, solvers, code generation, linear
 #: algebra, compiled kernels, robot models, the MuJoCo replay). Their versions are part of every
 #: record key and of its provenance block.
@@ -66,7 +66,7 @@ REQUIRED: dict[str, tuple[type, ...]] = {
     "provenance": (dict,),
 }
 #: numeric metrics added after records were first written: optional, so that an older record stays
-#: readable; a record without one reads as NaN ("not computed"), never as 0 (`runners.collect`)
+#: readable; a record without one reads as NaN ("not computed"), never as 0 (`runners.reporting.collect`)
 OPTIONAL_METRICS: tuple[str, ...] = ("solve_time_s", "power_residual")
 #: the numeric metrics of a record (null allowed)
 NUMERIC_METRICS: tuple[str, ...] = (*(k for k, t in REQUIRED.items() if t is _NUM), *OPTIONAL_METRICS)

@@ -15,11 +15,11 @@ sweep goes on. Only callables of the suite's packages may be named by ``_target_
 (`runners.targets`; refused by name before import, exit 2).
 
 Optional physical check and visualization (``replay=mujoco``, ``viz=rerun``):
-``replay=mujoco`` plays the solution back in MuJoCo at 1 ms (`runners.replay`), with the
+``replay=mujoco`` plays the solution back in MuJoCo at 1 ms (`runners.physics.replay`), with the
 solver's feedback gains and feedforward-only, and adds both metric sets to the record under
 ``replay``; a cached record without them is recomputed (the gains are not cached).
 ``viz=rerun`` writes ``trajectory.rrd`` next to the record in the run directory
-(`runners.rerun_log`; open it with ``python -m runners.view <run dir>``). A failure of either
+(`runners.physics.rerun_log`; open it with ``python -m runners.physics.view <run dir>``). A failure of either
 is reported in the record / on stderr and never turns the run into an error.
 """
 from __future__ import annotations
@@ -323,7 +323,7 @@ def run(cfg: DictConfig) -> dict:
 def _replay(spec, integrator, dt: float, result) -> tuple[dict, dict | None]:
     """MuJoCo replay metrics (with the solver's feedback and feedforward-only) for the record."""
     try:
-        from runners.replay import replay_record
+        from runners.physics.replay import replay_record
 
         return replay_record(spec, integrator, dt, result)
     except Exception as exc:  # noqa: BLE001 — a failed physical check never fails the run
@@ -334,11 +334,11 @@ def _replay(spec, integrator, dt: float, result) -> tuple[dict, dict | None]:
 def _visualize(spec, dt: float, rec: dict, xs, us, run_dir: Path, sims: dict | None = None) -> None:
     """``trajectory.rrd`` in the run directory (a failure is a warning)."""
     try:
-        from runners.rerun_log import write_rrd
+        from runners.physics.rerun_log import write_rrd
 
         path = write_rrd(run_dir / "trajectory.rrd", spec, xs, us, dt, trace=rec.get("trace"),
                          title=rec.get("run_name", spec.name), replay=sims)
-        print(f"rerun recording: {path} (open with: python -m runners.view {run_dir})")
+        print(f"rerun recording: {path} (open with: python -m runners.physics.view {run_dir})")
     except Exception as exc:  # noqa: BLE001
         print(f"[warning] writing the Rerun recording failed: {exc}", file=sys.stderr)
 

@@ -1,5 +1,5 @@
-"""runners.agreement: this machine's runs paired with the reference runs by configuration."""
-from runners import agreement, report, tables
+"""runners.reporting.agreement: this machine's runs paired with the reference runs by configuration."""
+from runners.reporting import agreement, report, tables
 from tests.test_tables import frame, make_record
 
 

@@ -239,12 +239,12 @@ def test_refusal_imports_nothing(tmp_path, monkeypatch):
 
 
 def test_record_options_are_allowlisted_too(tmp_path):
-    """`runners.motion_figures.load_run` instantiates a record's problem: a planted record runs nothing."""
+    """`runners.physics.motion_figures.load_run` instantiates a record's problem: a planted record runs nothing."""
     import json
 
     import numpy as np
 
-    from runners.motion_figures import load_run
+    from runners.physics.motion_figures import load_run
 
     rec = {"config": {"seed": 0, "dt": 0.1, "options": {"problem": {"_target_": "os.system", "command": "touch x"}}}}
     (tmp_path / "record.json").write_text(json.dumps(rec))

@@ -1,4 +1,4 @@
-"""runners.claims: each verdict flips exactly where its rule (paper/PROTOCOL.md) says, on synthetic run tables."""
+"""runners.reporting.claims: each verdict flips exactly where its rule (paper/PROTOCOL.md) says, on synthetic run tables."""
 import math
 
 import numpy as np
@@ -6,8 +6,10 @@ import pandas as pd
 import pytest
 from omegaconf import OmegaConf
 
-from runners import claims, records
-from runners.claims import DOES_NOT_HOLD, HOLDS, NOT_RUN, PARTLY
+from runners import records
+
+from runners.reporting import claims
+from runners.reporting.claims import DOES_NOT_HOLD, HOLDS, NOT_RUN, PARTLY
 
 METHOD = {"iddp_euler": ("iddp", "euler"), "iddp_variational": ("iddp", "variational"),
           "croco_euler": ("crocoddyl_fddp", "euler"), "croco_rk4": ("crocoddyl_fddp", "rk4"),
@@ -18,7 +20,7 @@ SEEDS = range(10)
 
 def run(method, dt, seed, *, protocol=None, converged=True, cost=1.0, power=5.0, iterations=20,
         problem="ur5_waypoints", extra=None, date="2026-01-01T00:00:00+00:00", solver=None) -> dict:
-    """One row as `runners.collect.load_records` gives it (the columns the claims read)."""
+    """One row as `runners.reporting.collect.load_records` gives it (the columns the claims read)."""
     s, integ = METHOD[method]
     s = solver or s
     over = {**({"protocol": protocol} if protocol else {}), **(extra or {})}
@@ -280,7 +282,7 @@ def test_cli_seed_set_is_checked(tmp_path):
     import contextlib
     import io
 
-    from runners import claims as claims_cli
+    from runners.reporting import claims as claims_cli
 
     for bad in ("5:3", "a:b", "3"):
         err = io.StringIO()

@@ -7,7 +7,9 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from runners import figures, progress, records, tables
+from runners import progress, records
+
+from runners.reporting import figures, tables
 
 CONFIGS = records.ROOT / "configs"
 #: the sweeps of `python -m runners.solve -m +experiment=X` (global-package configs); other files of the

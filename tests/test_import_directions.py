@@ -12,27 +12,47 @@ ALLOWED = {"problems": set(), "integrators": {"problems"}, "solvers": {"problems
            "runners": {"problems", "integrators", "solvers"}}
 
 
+def _module_names() -> set[str]:
+    return {".".join(f.relative_to(ROOT).with_suffix("").parts) for p in PACKAGES for f in (ROOT / p).rglob("*.py")}
+
+
+MODULES = _module_names()
+
+
+def _resolve(name: str) -> str | None:
+    """The longest project module a dotted import name refers to (``a.b.c`` -> ``a.b`` if ``c`` is a name)."""
+    parts = name.split(".")
+    while parts:
+        dotted = ".".join(parts)
+        if dotted in MODULES:
+            return dotted
+        if dotted in PACKAGES or (ROOT / Path(*parts) / "__init__.py").exists():
+            return dotted + ".__init__" if dotted + ".__init__" in MODULES else dotted
+        parts = parts[:-1]
+    return None
+
+
 def _imports(path: Path) -> set[str]:
-    """Project modules imported anywhere in ``path`` (``pkg.module`` names)."""
+    """Project modules imported anywhere in ``path`` (dotted names)."""
     out = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            names = [f"{node.module}.{a.name}" for a in node.names]
         else:
             continue
         for n in names:
-            parts = n.split(".")
-            if parts[0] in PACKAGES and len(parts) >= 2 and (ROOT / parts[0] / f"{parts[1]}.py").exists():
-                out.add(f"{parts[0]}.{parts[1]}")
-            elif parts[0] in PACKAGES:
-                out.add(parts[0])
+            if n.split(".")[0] in PACKAGES:
+                m = _resolve(n)
+                if m is not None:
+                    out.add(m)
     return out
 
 
 def _graph() -> dict[str, set[str]]:
-    return {f"{p}.{f.stem}": _imports(f) for p in PACKAGES for f in sorted((ROOT / p).glob("*.py"))}
+    return {".".join(f.relative_to(ROOT).with_suffix("").parts): _imports(f)
+            for p in PACKAGES for f in sorted((ROOT / p).rglob("*.py"))}
 
 
 def test_packages_import_only_downwards():
@@ -66,7 +86,7 @@ def test_no_import_circle():
 
 def test_the_checks_see_real_edges_and_catch_a_circle(monkeypatch):
     graph = _graph()
-    assert "problems.ocp" in graph["solvers.iddp"] and "runners.report" in graph["runners.reference"]
+    assert "problems.ocp" in graph["solvers.iddp"] and "runners.reporting.report" in graph["runners.reporting.reference"]
     monkeypatch.setitem(globals(), "_graph", lambda: {"a.x": {"a.y"}, "a.y": {"a.x"}})
     try:
         test_no_import_circle()

@@ -148,7 +148,7 @@ def test_iddp_meets_the_limits_and_matches_ipopt(limited_solutions, seed):
     assert np.min(np.minimum(ocp.stage_upper - b, b - ocp.stage_lower)) < 1e-6
 
 
-# -- the limits table (runners/limits_report.py) --------------------------------------------------------
+# -- the limits table (runners/reporting/limits_report.py) --------------------------------------------------------
 
 def _record(solver, seed, success, cost, bound=0.0, protocol="limited", speed=0.0):
     name = f"ur5_waypoints-euler-{solver}-dt0.1-seed{seed}" + (f"[protocol={protocol}]" if protocol else "")
@@ -160,7 +160,7 @@ def _record(solver, seed, success, cost, bound=0.0, protocol="limited", speed=0.
 
 
 def test_limits_table_counts_compares_costs_and_keeps_other_protocols_out():
-    from runners import limits_report
+    from runners.reporting import limits_report
 
     recs = [_record("ipopt", s, True, 1.0 + s) for s in range(4)]
     recs += [_record("iddp_paper", 0, True, 1.0 + 5e-5), _record("iddp_paper", 1, True, 2.5),  # same / other minimum
@@ -179,7 +179,7 @@ def test_limits_table_counts_compares_costs_and_keeps_other_protocols_out():
 
 
 def test_a_run_with_limits_is_not_read_as_an_unlimited_protocol():
-    from runners.robustness import protocol_of, protocol_overrides
+    from runners.reporting.robustness import protocol_of, protocol_overrides
 
     protocols = protocol_overrides()
     limited = {"velocity_weight": 0.0, "T": 1.5, "waypoint_times": [0.5, 1.0], "limits": ["effort", "velocity", "position"],

@@ -1,11 +1,13 @@
-"""runners.reference: the committed runs regenerate the committed report, and freezing loses nothing
+"""runners.reporting.reference: the committed runs regenerate the committed report, and freezing loses nothing
 the report reads."""
 import json
 import shutil
 import subprocess
 import sys
 
-from runners import claims, collect, records, reference, report, tables
+from runners import records
+
+from runners.reporting import claims, collect, reference, report, tables
 from tests.test_tables import make_record
 
 REF = reference.REFERENCE
@@ -57,11 +59,11 @@ def _committed_tree(dst):
 
 
 def test_committed_report_is_what_the_committed_runs_give(tmp_path):
-    """`python -m runners.reference report` on the committed runs rewrites the committed REPORT.md, tables
+    """`python -m runners.reporting.reference report` on the committed runs rewrites the committed REPORT.md, tables
     and claims byte for byte: the report can be audited from a checkout."""
     committed, ref = _committed_tree(tmp_path / "committed")
     assert (ref / "records").is_dir() and any((ref / "records").glob("*.json")), \
-        "results/reference/records is missing: run `python -m runners.reference freeze` and commit it"
+        "results/reference/records is missing: run `python -m runners.reporting.reference freeze` and commit it"
     out = tmp_path / "paper"
     shutil.copytree(committed, out)
     n = reference.regenerate(ref, out / "tables", out / "REPORT.md", protocol=committed / "PROTOCOL.md")
@@ -69,10 +71,10 @@ def test_committed_report_is_what_the_committed_runs_give(tmp_path):
     for rel in ("REPORT.md", "tables/claims.md", "tables/table1.md", "tables/table2.md", "tables/table3.md",
                 "tables/robustness.md", "tables/robustness_heldout.md"):
         assert (out / rel).read_text() == (committed / rel).read_text(), \
-            f"paper/{rel} is not what results/reference gives: run `python -m runners.reference report` and commit"
+            f"paper/{rel} is not what results/reference gives: run `python -m runners.reporting.reference report` and commit"
 
 
 def test_cli_refuses_a_missing_reference(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "runners.reference", "report", "--reference", str(tmp_path)],
+    proc = subprocess.run([sys.executable, "-m", "runners.reporting.reference", "report", "--reference", str(tmp_path)],
                           cwd=records.ROOT, capture_output=True, text=True)
     assert proc.returncode != 0 and "freeze" in proc.stderr

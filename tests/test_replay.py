@@ -5,10 +5,10 @@ import pytest
 
 from conftest import random_state
 
-from runners.mujoco_model import build_model, model_for_spec  # noqa: E402  (first: picks the offscreen GL)
+from runners.physics.mujoco_model import build_model, model_for_spec  # noqa: E402  (first: picks the offscreen GL)
 
 mujoco = pytest.importorskip("mujoco")
-from runners.replay import replay, simulate  # noqa: E402
+from runners.physics.replay import replay, simulate  # noqa: E402
 
 FEET = ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
 
@@ -172,7 +172,7 @@ def test_solo_standing_keeps_its_feet(robots):
 # -- figures -------------------------------------------------------------------------------------------
 
 def test_filmstrip_writes_a_png(ur5_plan, tmp_path):
-    from runners.motion_figures import filmstrip, frame_nodes
+    from runners.physics.motion_figures import filmstrip, frame_nodes
 
     spec, xs, us, dt = ur5_plan
     assert set(frame_nodes(spec, 10, dt, 6)) >= {0, 3, 7, 10}  # the waypoint times are shown
@@ -182,7 +182,7 @@ def test_filmstrip_writes_a_png(ur5_plan, tmp_path):
 
 
 def test_filmstrip_offscreen_renderer_or_fallback(ur5_plan, tmp_path):
-    from runners.motion_figures import filmstrip
+    from runners.physics.motion_figures import filmstrip
 
     spec, xs, us, dt = ur5_plan
     out = tmp_path / "strip.png"

@@ -1,4 +1,4 @@
-"""Rerun recordings (`runners.rerun_log`), the viewer launcher, and ``replay=mujoco viz=rerun``
+"""Rerun recordings (`runners.physics.rerun_log`), the viewer launcher, and ``replay=mujoco viz=rerun``
 end to end through `runners.solve`."""
 import json
 import os
@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runners import mujoco_model  # noqa: F401  (first: picks the offscreen GL before mujoco is imported)
+from runners.physics import mujoco_model  # noqa: F401  (first: picks the offscreen GL before mujoco is imported)
 
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
@@ -48,7 +48,7 @@ def ur5_small():
 
 
 def test_recording_has_the_robot_targets_and_trace(ur5_small, tmp_path):
-    from runners.rerun_log import write_rrd
+    from runners.physics.rerun_log import write_rrd
 
     spec, xs, us, dt, trace = ur5_small
     N = len(us)
@@ -72,8 +72,8 @@ def test_recording_has_the_robot_targets_and_trace(ur5_small, tmp_path):
 
 
 def test_view_prints_the_command_without_a_display(ur5_small, tmp_path, capsys):
-    from runners import view
-    from runners.rerun_log import write_rrd
+    from runners.physics import view
+    from runners.physics.rerun_log import write_rrd
 
     spec, xs, us, dt, trace = ur5_small
     write_rrd(tmp_path / "trajectory.rrd", spec, xs, us, dt, trace=trace, meshes=False)

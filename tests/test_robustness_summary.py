@@ -1,9 +1,9 @@
-"""The robustness summary (runners/robustness.py): Wilson intervals, protocol matching, cell counts."""
+"""The robustness summary (runners/reporting/robustness.py): Wilson intervals, protocol matching, cell counts."""
 import pytest
 from omegaconf import OmegaConf
 
 from runners import records
-from runners.robustness import protocol_of, protocol_overrides, summarize, wilson_interval
+from runners.reporting.robustness import protocol_of, protocol_overrides, summarize, wilson_interval
 
 
 def test_wilson_interval_closed_form():

@@ -1,4 +1,4 @@
-"""`python -m runners.solve` / `runners.collect` end to end, in subprocesses, on tiny budgets."""
+"""`python -m runners.solve` / `runners.reporting.collect` end to end, in subprocesses, on tiny budgets."""
 import json
 import os
 import subprocess
@@ -232,7 +232,7 @@ def test_multirun_then_collect(tmp_path):
     assert len(list((tmp_path / "sweep").glob("*/record.json"))) == 4
     out = tmp_path / "runs.parquet"
     # this checkout's runners (not whatever `runners` the interpreter has installed)
-    col = subprocess.run([sys.executable, "-m", "runners.collect", str(tmp_path / "rec"), str(out)],
+    col = subprocess.run([sys.executable, "-m", "runners.reporting.collect", str(tmp_path / "rec"), str(out)],
                          capture_output=True, text=True, cwd=tmp_path, timeout=120,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert col.returncode == 0, col.stderr

@@ -1,4 +1,4 @@
-"""Record schema, atomic IO, cache keys, run names (runners/records.py) and collection (runners/collect.py)."""
+"""Record schema, atomic IO, cache keys, run names (runners/records.py) and collection (runners/reporting/collect.py)."""
 import copy
 import json
 import math
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from runners import records
-from runners.collect import load_records
+from runners.reporting.collect import load_records
 from runners.records import RecordError, read_record, record_key, run_name, write_record
 
 

@@ -1,7 +1,7 @@
 """Tables I–III are a pure function of the collected records: known inputs, known cells.
 
 Records are made by hand (schema-valid, written with `runners.records.write_record`) and
-collected with `runners.collect.load_records`, so the tables are tested on exactly what
+collected with `runners.reporting.collect.load_records`, so the tables are tested on exactly what
 the real pipeline hands them.
 """
 import math
@@ -9,8 +9,10 @@ import math
 import pandas as pd
 import pytest
 
-from runners import collect, records, tables
-from runners.tables import DTS, NOT_RUN, PAPER_METHODS, fmt_sig
+from runners import records
+
+from runners.reporting import collect, tables
+from runners.reporting.tables import DTS, NOT_RUN, PAPER_METHODS, fmt_sig
 
 PAIR = {m.name: (m.solver, m.integrator) for m in PAPER_METHODS}
 ABSENT = object()  # a metric the record does not have (made before the metric existed)

@@ -1,11 +1,11 @@
-"""runners.aggregate: success rates, shifted geometric means (failures at the limit), profiles."""
+"""runners.reporting.aggregate: success rates, shifted geometric means (failures at the limit), profiles."""
 import math
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from runners import aggregate
+from runners.reporting import aggregate
 
 
 def runs(rows):

@@ -1,7 +1,7 @@
-"""runners.report: reproduced beside published, marks, failures never blank, provenance."""
+"""runners.reporting.report: reproduced beside published, marks, failures never blank, provenance."""
 import pytest
 
-from runners import report, tables
+from runners.reporting import report, tables
 from tests.test_tables import frame, make_record
 
 

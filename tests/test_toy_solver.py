@@ -28,7 +28,8 @@ TOY = textwrap.dedent('''
 
 PROBE = textwrap.dedent('''
     import json, sys
-    from runners import bench, collect, report, tables
+    from runners import bench
+    from runners.reporting import collect, report, tables
     df = collect.load_records(sys.argv[1])
     t1 = tables.table1(df)
     agg = report.aggregate_section(df)

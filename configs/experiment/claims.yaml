@@ -1,5 +1,5 @@
 # @package _global_
-# The runs behind the claims of §IV (runners/claims.py) over a larger seed set than the paper's 10:
+# The runs behind the claims of §IV (runners/reporting/claims.py) over a larger seed set than the paper's 10:
 # the Table I grid (the paper's IDDP rows and Crocoddyl) under every named protocol of the UR5 task.
 # 3 protocols x 4 methods x 4 dt x 100 seeds = 4800 runs (the claims on other tasks, C5 and C6, read the
 # figure1/figure2 runs). `make claims` runs it and judges the claims on the same seeds:

@@ -1,6 +1,6 @@
 # @package _global_
 # Fig. 5 (paper §IV): Solo-12 "spin", IDDP + constrained variational integrator, Δt = 20 ms: the
-# motion behind paper/figures/figure5_solo12_spin.png (runners/motion_figures.py --paper), replayed in MuJoCo.
+# motion behind paper/figures/figure5_solo12_spin.png (runners/physics/motion_figures.py --paper), replayed in MuJoCo.
 
 defaults:
   - override /problem: solo12_spin

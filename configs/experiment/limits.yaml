@@ -4,7 +4,7 @@
 # for IDDP (the paper's method and the feasible variant), IPOPT (native bounds) and Crocoddyl (SolverBoxFDDP
 # on the torque box, the other limits as penalties): 6 methods x 4 dt x 10 seeds = 240 runs, each replayed
 # in MuJoCo with the torque limits as the motors' ctrlrange. Table: paper/tables/limits.md
-# (runners/limits_report.py), in the report. CSQP takes the limits as inequality constraints too, but is
+# (runners/reporting/limits_report.py), in the report. CSQP takes the limits as inequality constraints too, but is
 # left out of this sweep: it runs to max_iter at ~245 s a run at dt = 10 ms (the whole sweep would take an
 # hour more); add it with method=...,csqp_euler.
 #   python -m runners.solve -m +experiment=limits

@@ -6,6 +6,6 @@
 defaults:
   - override /solver: ddp
   - override /integrator: variational
-# how the tables show this method (runners/tables.py reads it; not part of any record): the row label, the
+# how the tables show this method (runners/reporting/tables.py reads it; not part of any record): the row label, the
 # integrator column, the group (paper: the paper's rows of Tables I-III | peer: the report's extra rows), the order
 table_row: {label: "DDP (ours)", integrator_label: Variational, group: peer, order: 10}

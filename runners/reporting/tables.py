@@ -1,10 +1,10 @@
 """The paper's Tables I–III from the collected run records.
 
-    python -m runners.tables [--runs results/runs.parquet] [--records results/records] [--out paper/tables]
+    python -m runners.reporting.tables [--runs results/runs.parquet] [--records results/records] [--out paper/tables]
 
 writes ``paper/tables/table{1,2,3}.{md,tex,csv}`` (collecting the records into the parquet
 first when it does not exist). Every table is a pure function of the DataFrame of
-`runners.collect.load_records`: fixed row order (the paper's), fixed columns (Δt in ms),
+`runners.reporting.collect.load_records`: fixed row order (the paper's), fixed columns (Δt in ms),
 fixed float formats, a title line. A cell with no run says ``not run``; a failed run says
 ``fail (<why>)``, never a blank.
 
@@ -35,7 +35,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from runners import collect, methods
+from runners import methods
+
+from runners.reporting import collect
 from runners.records import ROOT
 
 #: Δt of the paper's tables [s] (columns)
@@ -297,7 +299,7 @@ def table3(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Seq
 def table4_replay(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Sequence[float] = DTS,
                   seeds: Sequence[int] = SEEDS, problem: str = PROBLEM, any_options: bool = False) -> Table:
     """Median end-effector error at the waypoints and terminal target when the plan is replayed
-    in MuJoCo (runners/replay.py) — the column the paper could not print. In millimetres."""
+    in MuJoCo (runners/physics/replay.py) — the column the paper could not print. In millimetres."""
     runs = protocol_runs(df, methods, problem, dts, seeds, any_options)
     text, data = {}, []
     for m, dt, g in _cells(runs, methods, dts):
@@ -414,7 +416,7 @@ def _empty() -> pd.DataFrame:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runners.tables", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.reporting.tables", description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", default=str(collect.DEFAULT_OUT), help="collected runs (parquet)")
     ap.add_argument("--records", default=str(collect.DEFAULT_RECORDS), help="records dir, collected if --runs is missing")
     ap.add_argument("--out", default=str(TABLES_DIR))

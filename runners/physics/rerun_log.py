@@ -11,13 +11,13 @@
   ``controls/u<i>`` (scalars, nodes 0…N−1);
 * static: ``world/targets`` (the hard FramePosition targets and free-flyer base targets, with
   their names as labels), ``world/plan/path`` (the whole planned end-effector / base path);
-* with ``replay`` (``{"feedback": qs, "feedforward": qs}`` of `runners.replay.simulate`):
+* with ``replay`` (``{"feedback": qs, "feedforward": qs}`` of `runners.physics.replay.simulate`):
   ``world/replay/<variant>/skeleton`` on the same timeline and ``world/replay/<variant>/path``;
 * timeline ``iteration``: ``solver/<key>`` for ``primal_residual``, ``dual_residual``, ``mu``,
   ``alpha`` (and ``cost``, ``rho`` where the trace has them), plus ``solver/log10_<key>`` of the
   residuals and ``mu`` (the residuals span many decades).
 
-Open it with ``python -m runners.view <run dir>`` (or ``rerun trajectory.rrd``).
+Open it with ``python -m runners.physics.view <run dir>`` (or ``rerun trajectory.rrd``).
 """
 from __future__ import annotations
 
@@ -34,16 +34,16 @@ COLORS = {"plan": (80, 80, 90), "feedback": (30, 140, 230), "feedforward": (230,
 
 
 def _segments(robot, q: np.ndarray, extra_frames) -> tuple[list[np.ndarray], np.ndarray]:
-    """Skeleton strips (`runners.motion_figures.skeleton`) and joint origins at ``q``."""
-    from runners.motion_figures import skeleton
+    """Skeleton strips (`runners.physics.motion_figures.skeleton`) and joint origins at ``q``."""
+    from runners.physics.motion_figures import skeleton
 
     strips = [np.array(seg) for seg in skeleton(robot, q, extra_frames)]  # runs the forward kinematics
     return strips, np.array([robot.data.oMi[i].translation for i in range(1, robot.model.njoints)])
 
 
 def _targets(spec, dt: float) -> tuple[np.ndarray, list[str]]:
-    """The task's point targets (`runners.motion_figures.markers`) and their names."""
-    from runners.motion_figures import markers
+    """The task's point targets (`runners.physics.motion_figures.markers`) and their names."""
+    from runners.physics.motion_figures import markers
 
     ms = markers(spec, dt)
     return (np.array([m["pos"] for m in ms]) if ms else np.zeros((0, 3))), [m["name"] for m in ms]
@@ -54,8 +54,8 @@ def write_rrd(path: str | Path, spec, xs, us, dt: float, trace: list[dict] | Non
     """Write the recording to ``path`` (overwritten); return the path."""
     import rerun as rr
 
-    from runners.motion_figures import path_points
-    from runners.replay import tracked_frames
+    from runners.physics.motion_figures import path_points
+    from runners.physics.replay import tracked_frames
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -137,7 +137,7 @@ def _log_meshes(rec, robot) -> list[int]:
     """Static ``Asset3D`` meshes under ``world/robot/links/<joint>/<geom>``; the joints that have some."""
     import rerun as rr
 
-    from runners.mujoco_model import visual_meshes
+    from runners.physics.mujoco_model import visual_meshes
 
     joints = []
     for n, vm in enumerate(visual_meshes(robot)):

@@ -1,6 +1,6 @@
 """The limits table: solvers on the UR5 task with its torque, joint-speed and joint-position limits.
 
-    python -m runners.limits_report [records_dir] [--out paper/tables/limits.md]
+    python -m runners.reporting.limits_report [records_dir] [--out paper/tables/limits.md]
 
 One row per solver × integrator × Δt over the records of ``protocol=limited`` (`+experiment=limits`):
 solved (the harness's ``success``: converged, every waypoint, the dynamics **and every bound** met to
@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from runners import records
-from runners.claims import protocol_of_name
-from runners.robustness import DEFAULT_RECORDS, emit, wilson_interval
+from runners.reporting.claims import protocol_of_name
+from runners.reporting.robustness import DEFAULT_RECORDS, emit, wilson_interval
 
 PROTOCOL = "limited"
 PROBLEM = "ur5_waypoints"
@@ -146,7 +146,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runners.limits_report", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.reporting.limits_report", description=__doc__.split("\n\n")[0])
     ap.add_argument("records_dir", nargs="?", default=str(DEFAULT_RECORDS))
     ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
     args = ap.parse_args(argv)

@@ -1,11 +1,11 @@
 """The committed runs behind ``paper/REPORT.md``: ``results/reference/``.
 
-    python -m runners.reference freeze [--records results/records]   # the records cache -> results/reference/
-    python -m runners.reference report                               # paper/ from results/reference/ alone
+    python -m runners.reporting.reference freeze [--records results/records]   # the records cache -> results/reference/
+    python -m runners.reporting.reference report                               # paper/ from results/reference/ alone
 
 ``results/records/`` (the cache) is not in git; ``results/reference/records/`` is: one JSON per
 run the report can read, **without its per-iteration trace** (about 2 kB instead of ~100 kB),
-except the runs whose trace a claim reads (C6, `runners.claims.load_traces`), which are kept
+except the runs whose trace a claim reads (C6, `runners.reporting.claims.load_traces`), which are kept
 whole. A slim record says so (``"trace_omitted": <iterations>``). ``report`` regenerates
 ``paper/REPORT.md``, ``paper/tables/table{1,2,3,4}.*``, ``paper/tables/claims.md`` and
 ``paper/tables/robustness.md`` from that directory only, so a fresh clone rebuilds them and
@@ -20,7 +20,9 @@ import shutil
 import sys
 from pathlib import Path
 
-from runners import claims, collect, limits_report, records, report, robustness, tables
+from runners import records
+
+from runners.reporting import claims, collect, limits_report, report, robustness, tables
 
 REFERENCE = records.ROOT / "results" / "reference"
 ROBUSTNESS_OUT = tables.TABLES_DIR / "robustness.md"
@@ -80,7 +82,7 @@ def regenerate(ref_dir: str | Path = REFERENCE, tables_dir: str | Path = tables.
     """``paper/`` tables, claims and report from ``ref_dir/records`` alone. Returns the run count."""
     recs = Path(ref_dir) / "records"
     if not recs.is_dir():
-        raise FileNotFoundError(f"{recs} does not exist: run `python -m runners.reference freeze` first")
+        raise FileNotFoundError(f"{recs} does not exist: run `python -m runners.reporting.reference freeze` first")
     recs_list = records.read_records(recs)  # read once: the DataFrame and the robustness summary
     df = collect.records_frame(recs_list)
     tables.write_tables(df, tables_dir)
@@ -98,7 +100,7 @@ def regenerate(ref_dir: str | Path = REFERENCE, tables_dir: str | Path = tables.
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runners.reference", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.reporting.reference", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     f = sub.add_parser("freeze", help="results/records -> results/reference/records (slim)")
     f.add_argument("--records", default=str(collect.DEFAULT_RECORDS))

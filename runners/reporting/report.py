@@ -1,10 +1,10 @@
 """``paper/REPORT.md``: reproduced tables beside the published ones, with provenance.
 
-    python -m runners.report [--runs results/runs.parquet] [--records results/records] [--out paper/REPORT.md]
-    python -m runners.reference report                     # the committed report, from the committed runs alone
+    python -m runners.reporting.report [--runs results/runs.parquet] [--records results/records] [--out paper/REPORT.md]
+    python -m runners.reporting.reference report                     # the committed report, from the committed runs alone
 
-It opens with the claims of §IV and their verdicts (`runners.claims`). Then, for each of
-Tables I–III: the reproduced table (`runners.tables`), the published one
+It opens with the claims of §IV and their verdicts (`runners.reporting.claims`). Then, for each of
+Tables I–III: the reproduced table (`runners.reporting.tables`), the published one
 (``paper/published/``) and a comparison grid ``reproduced / published mark`` where the mark is
 
 * ``✓`` equal at the published precision (the reproduced value rounded to the published
@@ -17,8 +17,8 @@ Then the figures, per-method aggregates over the UR5 grid (peers included), the 
 error runs, the protocol in force (``paper/PROTOCOL.md`` and the resolved options of every
 method), and provenance: code version (git SHA + source hash) of the records, machine,
 package versions, dates and total compute time. A report of other runs than the committed
-reference (``results/reference/``, `runners.reference`) adds "This machine vs the reference runs"
-(`runners.agreement`): same status, same iterations, same cost per method × Δt.
+reference (``results/reference/``, `runners.reporting.reference`) adds "This machine vs the reference runs"
+(`runners.reporting.agreement`): same status, same iterations, same cost per method × Δt.
 """
 from __future__ import annotations
 
@@ -32,12 +32,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from runners import agreement, aggregate, claims, collect, figures, limits_report, records, tables
-from runners.tables import NOT_RUN, Table, fmt_sig, parse_published
+from runners import records
+
+from runners.reporting import agreement, aggregate, claims, collect, figures, limits_report, tables
+from runners.reporting.tables import NOT_RUN, Table, fmt_sig, parse_published
 
 REPORT = records.ROOT / "paper" / "REPORT.md"
 PROTOCOL = records.ROOT / "paper" / "PROTOCOL.md"
-#: the committed reference runs (runners/reference.py); a report of other runs compares itself with them
+#: the committed reference runs (runners/reporting/reference.py); a report of other runs compares itself with them
 REFERENCE_RECORDS = records.ROOT / "results" / "reference" / "records"
 
 
@@ -128,8 +130,8 @@ def _duration(seconds: float) -> str:
 def provenance_section(df: pd.DataFrame, records_dir: Path) -> list[str]:
     lines = ["## Provenance", ""]
     # a pure function of the records (no generation time, host or working tree): the same records give the
-    # same report, which is what `python -m runners.reference report` + `git diff --exit-code paper/` checks
-    lines.append("* Generated from the records below; `results/reference/` holds them (`python -m runners.reference`).")
+    # same report, which is what `python -m runners.reporting.reference report` + `git diff --exit-code paper/` checks
+    lines.append("* Generated from the records below; `results/reference/` holds them (`python -m runners.reporting.reference`).")
     if df.empty:
         return lines + ["* No records."]
     versions = (df.groupby(["code_version", "git_sha"], dropna=False).agg(n=("key", "size"), first=("date", "min"),
@@ -244,7 +246,7 @@ def aggregate_section(df: pd.DataFrame) -> list[str]:
 # -- the report --------------------------------------------------------------------------------------------
 
 def claims_section(df: pd.DataFrame, records_dir: Path, claims_config: str | Path = claims.CONFIG) -> list[str]:
-    """The claims of §IV with their verdicts (`runners.claims`), the report's opening."""
+    """The claims of §IV with their verdicts (`runners.reporting.claims`), the report's opening."""
     cfg = claims.load_config(claims_config)
     results = claims.evaluate(df, cfg, claims.load_traces(df, records_dir, cfg))
     counts = {v: sum(r.verdict == v for r in results)
@@ -252,13 +254,13 @@ def claims_section(df: pd.DataFrame, records_dir: Path, claims_config: str | Pat
     return ["## Claims", "",
             "Each claim of §IV under each named protocol (`configs/protocol/`; C5 and C6 are other tasks, read with "
             "their defaults). The verdict rules are in [PROTOCOL.md](PROTOCOL.md) (\"Claims and verdict rules\"), "
-            "their thresholds in `configs/claims.yaml`; `runners/claims.py` applies them to the same runs as the "
+            "their thresholds in `configs/claims.yaml`; `runners/reporting/claims.py` applies them to the same runs as the "
             "tables. Verdicts: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", "",
             claims.markdown(results, float(cfg.level)).rstrip(), ""]
 
 
 def limits_section(df: pd.DataFrame, records_dir: Path) -> list[str]:
-    """The limits table (runners/limits_report.py): the task with the UR5's limits as hard boxes."""
+    """The limits table (runners/reporting/limits_report.py): the task with the UR5's limits as hard boxes."""
     rows = limits_report.summarize(limits_report.records_of(df, records_dir))
     return ["## Limits (not in the paper): plans a real UR5 could execute", "",
             "`protocol=limited` (paper/PROTOCOL.md, \"Limits\"): the paper's effort-only task over 1.5 s with the UR5's "
@@ -276,7 +278,7 @@ def build_report(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_REC
     records_dir = Path(records_dir)
     out = ["# Reproduction report — Implicit Differential Dynamic Programming (Jallet, Mansard, Carpentier, ICRA 2022)",
            "",
-           "Generated by `python -m runners.report` (`make tables`) from the run records; do not edit by hand. "
+           "Generated by `python -m runners.reporting.report` (`make tables`) from the run records; do not edit by hand. "
            "Reproduced tables: `paper/tables/`; published numbers: `paper/published/`. In the comparison grids a "
            "cell is `reproduced / published` followed by ✓ (equal at the published precision), ▲/▼ (above/below, "
            "by how much), ✗ (our run failed where the paper has a number), or *cannot compare* (N/A in the paper).",
@@ -361,7 +363,7 @@ LIMITS_TABLE = "limits.md"
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runners.report", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.reporting.report", description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", default=str(collect.DEFAULT_OUT))
     ap.add_argument("--records", default=str(collect.DEFAULT_RECORDS))
     ap.add_argument("--out", default=str(REPORT))

@@ -1,6 +1,6 @@
 """The paper's Figures 1–2 and a convergence profile of the whole sweep, from the run records.
 
-    python -m runners.figures [--runs results/runs.parquet] [--records results/records] [--out paper/figures]
+    python -m runners.reporting.figures [--runs results/runs.parquet] [--records results/records] [--out paper/figures]
 
 * ``figure1.png`` — acrobot, IDDP + variational integrator, Δt = 0.1 s: primal residual
   ``‖c‖∞`` (dynamics included) and dual residual ``‖∇L‖∞`` per iteration, log scale (paper Fig. 1).
@@ -28,7 +28,7 @@ import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from runners import aggregate, collect, tables  # noqa: E402
+from runners.reporting import aggregate, collect, tables  # noqa: E402
 from runners.records import ROOT  # noqa: E402
 
 FIGURES_DIR = ROOT / "paper" / "figures"
@@ -207,7 +207,7 @@ def write_figures(df: pd.DataFrame, records_dir: str | Path = collect.DEFAULT_RE
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runners.figures", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.reporting.figures", description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", default=str(collect.DEFAULT_OUT))
     ap.add_argument("--records", default=str(collect.DEFAULT_RECORDS))
     ap.add_argument("--out", default=str(FIGURES_DIR))

@@ -1,6 +1,6 @@
 """Open a run's Rerun recording.
 
-    python -m runners.view <run dir | file.rrd> [--print]
+    python -m runners.physics.view <run dir | file.rrd> [--print]
 
 Looks for ``trajectory.rrd`` in the run directory (written by ``runners.solve ... viz=rerun``);
 if it is missing but ``record.json`` + ``trajectory.npz`` are there, writes it first. Then opens
@@ -42,8 +42,8 @@ def find_recording(target: str | Path) -> Path:
     if rrd.is_file():
         return rrd
     if (target / "record.json").is_file() and (target / "trajectory.npz").is_file():
-        from runners.motion_figures import load_run
-        from runners.rerun_log import write_rrd
+        from runners.physics.motion_figures import load_run
+        from runners.physics.rerun_log import write_rrd
 
         spec, xs, us, dt, record = load_run(target)
         print(f"{rrd} missing: writing it from {target / 'record.json'}")
@@ -53,7 +53,7 @@ def find_recording(target: str | Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runners.view", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.physics.view", description=__doc__.split("\n\n")[0])
     ap.add_argument("target", help="a run directory (with trajectory.rrd or record.json + trajectory.npz) or an .rrd file")
     ap.add_argument("--print", action="store_true", help="only print the command that opens the recording")
     args = ap.parse_args(argv)

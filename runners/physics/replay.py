@@ -1,6 +1,6 @@
 """Physical check: play a planned trajectory's torques back in MuJoCo at 1 ms.
 
-``replay(spec, xs, us, dt, K)`` starts MuJoCo (the twin of `runners.mujoco_model`, identical
+``replay(spec, xs, us, dt, K)`` starts MuJoCo (the twin of `runners.physics.mujoco_model`, identical
 rigid-body dynamics) at the task's initial state and integrates it with RK4 at ``sim_dt``
 under the planned controls, then measures how the *physical* motion differs from the plan:
 the discretization error of the transcription (an Euler step of 0.1 s is not a 1 ms RK4
@@ -56,7 +56,7 @@ import numpy as np
 import pinocchio as pin
 
 from problems.terms import FramePosition, residual_function
-from runners.mujoco_model import MjRobot, model_for_spec
+from runners.physics.mujoco_model import MjRobot, model_for_spec
 
 CONTROL_TIMINGS = ("interval", "node")
 

@@ -1,13 +1,13 @@
 """Motion filmstrips (paper Figs. 3–5): a planned trajectory drawn as ~6 snapshots side by side.
 
-    python -m runners.motion_figures <run_dir> [--out file.png] [--frames 6] [--renderer auto|mujoco|matplotlib]
+    python -m runners.physics.motion_figures <run_dir> [--out file.png] [--frames 6] [--renderer auto|mujoco|matplotlib]
 
 ``<run_dir>`` holds ``record.json`` + ``trajectory.npz`` (what ``python -m runners.solve`` writes);
 the task is rebuilt from the record's resolved problem options and seed. Default output by task:
 ``paper/figures/figure3_ur5.png`` (ur5_waypoints), ``figure4_solo8_bowing.png``,
 ``figure5_solo12_spin.png``; other tasks ``<run_dir>/motion.png``.
 
-Renderer: offscreen MuJoCo (the twin of `runners.mujoco_model`, the robot's meshes) through EGL
+Renderer: offscreen MuJoCo (the twin of `runners.physics.mujoco_model`, the robot's meshes) through EGL
 (``MUJOCO_GL=egl``; OSMesa when only that is installed); when no GL context can be made, a
 matplotlib stick figure of the Pinocchio joint/frame placements. The renderer used is printed and
 returned. Markers: the hard FramePosition targets (red; green in the snapshot at their time), the
@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from runners import mujoco_model  # selects the offscreen GL backend before mujoco is imported
+from runners.physics import mujoco_model  # selects the offscreen GL backend before mujoco is imported
 from problems.terms import ConfigurationTarget, FramePosition
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 FIGURES = {"ur5_waypoints": "figure3_ur5.png", "solo8_bowing": "figure4_solo8_bowing.png",
            "solo12_spin": "figure5_solo12_spin.png"}
 #: camera (azimuth, elevation [deg], distance factor) per task family
@@ -101,7 +101,7 @@ def markers(spec, dt: float) -> list[dict]:
 
 def path_points(spec, qs: np.ndarray) -> np.ndarray:
     """The drawn path: end-effector (tracked frame) for fixed-base robots, base position otherwise."""
-    from runners.replay import tracked_frames
+    from runners.physics.replay import tracked_frames
 
     robot = spec.robot
     if robot.has_free_flyer:
@@ -186,7 +186,7 @@ def render_mujoco(spec, qs_frames: list[np.ndarray], path: np.ndarray, marks: li
 
 
 def _tracked(spec) -> list[str]:
-    from runners.replay import tracked_frames
+    from runners.physics.replay import tracked_frames
 
     return tracked_frames(spec)
 
@@ -300,8 +300,8 @@ PAPER_RUNS = (("ur5_waypoints", "iddp", "variational", 0.05, 0), ("solo8_bowing"
 
 def paper_figures(records_dir: Path) -> int:
     """Figures 3–5 from the newest converged cached record of each of `PAPER_RUNS`."""
-    from runners.collect import load_records
-    from runners.figures import TraceFigure, select_run
+    from runners.reporting.collect import load_records
+    from runners.reporting.figures import TraceFigure, select_run
 
     df = load_records(records_dir)
     converged = df[df["status"] == "converged"] if len(df) else df
@@ -320,7 +320,7 @@ def paper_figures(records_dir: Path) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runners.motion_figures", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.physics.motion_figures", description=__doc__.split("\n\n")[0])
     ap.add_argument("run_dir", nargs="?", help="a runners.solve run directory (record.json + trajectory.npz) "
                                                "or a cached record results/records/<key>.json")
     ap.add_argument("--paper", action="store_true", help="figures 3-5 of paper/figures from the records cache")

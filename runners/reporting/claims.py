@@ -1,8 +1,8 @@
 """The claims of the paper's §IV, each with a measurement, a 95 % interval, n and a verdict.
 
-    python -m runners.claims [--runs results/runs.parquet] [--records results/records] [--out paper/tables/claims.md]
+    python -m runners.reporting.claims [--runs results/runs.parquet] [--records results/records] [--out paper/tables/claims.md]
 
-A pure function of the collected runs (`runners.collect.load_records`) and, for C6, of one
+A pure function of the collected runs (`runners.reporting.collect.load_records`) and, for C6, of one
 run's trace: `evaluate(df, config, traces)` returns one `ClaimResult` per claim × protocol.
 The verdict rule of every claim is written in ``paper/PROTOCOL.md`` ("Claims and verdict
 rules") and implemented here exactly; its thresholds are in ``configs/claims.yaml``.
@@ -11,7 +11,7 @@ Every rule is a list of *parts*, each ``yes`` / ``no`` / ``mixed`` / ``not run``
 the same way (`combine`): all ``not run`` → *not run*; all ``yes`` → *holds*; every part
 ``no`` or ``not run`` → *does not hold*; anything else → *partly*.
 
-Intervals: Wilson for proportions (`runners.robustness.wilson_interval`), a percentile
+Intervals: Wilson for proportions (`runners.reporting.robustness.wilson_interval`), a percentile
 bootstrap with a fixed seed for medians of paired differences (runs paired by instance:
 same seed and Δt).
 """
@@ -31,8 +31,10 @@ import numpy as np
 import pandas as pd
 from omegaconf import OmegaConf
 
-from runners import collect, records
-from runners.robustness import wilson_interval
+from runners import records
+
+from runners.reporting import collect
+from runners.reporting.robustness import wilson_interval
 
 CONFIG = records.ROOT / "configs" / "claims.yaml"
 OUT = records.ROOT / "paper" / "tables" / "claims.md"
@@ -167,7 +169,7 @@ def select(df: pd.DataFrame, problem: str, method, protocol: str | None, dts=Non
 # -- the claims ------------------------------------------------------------------------------------------
 
 def wilson(k: int, n: int, level: float) -> tuple[float, float]:
-    """`runners.robustness.wilson_interval` at ``level``."""
+    """`runners.reporting.robustness.wilson_interval` at ``level``."""
     return wilson_interval(k, n, z=statistics.NormalDist().inv_cdf((1 + level) / 2))
 
 
@@ -356,9 +358,9 @@ def markdown(results: Sequence[ClaimResult], level: float = 0.95) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from runners import tables
+    from runners.reporting import tables
 
-    ap = argparse.ArgumentParser(prog="python -m runners.claims", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.reporting.claims", description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", default=str(collect.DEFAULT_OUT))
     ap.add_argument("--records", default=str(collect.DEFAULT_RECORDS))
     ap.add_argument("--config", default=str(CONFIG))

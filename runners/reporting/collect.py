@@ -1,6 +1,6 @@
 """Gather run records into one table (one row per run).
 
-    python -m runners.collect [records_dir] [out.parquet] [--all]
+    python -m runners.reporting.collect [records_dir] [out.parquet] [--all]
 
 Defaults: ``results/records`` → ``results/runs.parquet``. Every record is
 validated on load (a malformed file is an error naming it). Config columns
@@ -53,7 +53,7 @@ def record_row(rec: dict) -> dict:
     row = {"key": rec["key"], "config_key": config_key(cfg), "run_name": rec["run_name"]}
     row.update({c: cfg[c] for c in CONFIG_COLUMNS})
     row.update({c: rec.get(c) for c in METRIC_COLUMNS})  # older records may lack newer metrics
-    row["n_trace"] = len(rec["trace"]) or int(rec.get("trace_omitted", 0))  # a frozen record (runners.reference) drops its trace
+    row["n_trace"] = len(rec["trace"]) or int(rec.get("trace_omitted", 0))  # a frozen record (runners.reporting.reference) drops its trace
     row["message"] = rec["message"]
     row.update({c: prov.get(c) for c in PROVENANCE_COLUMNS})
     for term, err in sorted(rec["constraint_errors"].items()):
@@ -111,7 +111,7 @@ def collect(records_dir: str | Path = DEFAULT_RECORDS, out: str | Path = DEFAULT
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runners.collect", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.reporting.collect", description=__doc__.split("\n\n")[0])
     ap.add_argument("records_dir", nargs="?", default=str(DEFAULT_RECORDS))
     ap.add_argument("out", nargs="?", default=str(DEFAULT_OUT))
     ap.add_argument("--all", action="store_true", help="keep records of older code versions too")

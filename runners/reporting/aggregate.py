@@ -1,4 +1,4 @@
-"""Aggregates over run records: pure functions of the collected DataFrame (`runners.collect`).
+"""Aggregates over run records: pure functions of the collected DataFrame (`runners.reporting.collect`).
 
 * `success_rate` — fraction of runs with ``success`` per group.
 * `shifted_geometric_mean` — ``exp(mean(log(x + s))) − s``, the usual benchmark mean that neither
@@ -11,7 +11,7 @@
   group's on that instance (∞ when the group failed), and the fraction of instances with ratio ≤ τ.
 * `convergence_profile` — fraction of a group's runs solved within k iterations (or seconds).
 
-No I/O, no plotting: `runners.tables`, `runners.figures` and `runners.report` use these.
+No I/O, no plotting: `runners.reporting.tables`, `runners.reporting.figures` and `runners.reporting.report` use these.
 """
 from __future__ import annotations
 

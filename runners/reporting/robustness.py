@@ -1,6 +1,6 @@
 """Summary of the robustness experiment (`configs/experiment/robustness.yaml`).
 
-    python -m runners.robustness [records_dir] [--out paper/tables/robustness.md]
+    python -m runners.reporting.robustness [records_dir] [--out paper/tables/robustness.md]
 
 One row per protocol × solver × integrator × Δt over the UR5 records found: runs,
 solved (the solver converged with every hard constraint and the dynamics met to the
@@ -121,7 +121,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m runners.robustness", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m runners.reporting.robustness", description=__doc__.split("\n\n")[0])
     ap.add_argument("records_dir", nargs="?", default=str(DEFAULT_RECORDS))
     ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
     ap.add_argument("--seeds", default=None, metavar="START:STOP",

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from runners import tables
+from runners.reporting import tables
 
 #: relative agreement of the task cost that counts as "the same" (floored at |cost| = 1)
 COST_RTOL = 1e-8
