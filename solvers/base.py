@@ -3,7 +3,7 @@
 A plug-in is one module + one YAML (``configs/solver/<name>.yaml`` with ``_target_``):
 
 * ``Options``: a dataclass holding every key of the YAML (defaults equal to the YAML's, checked by
-  tests/test_solver_contract.py), validated when the plug-in is constructed: a bad value fails before
+  tests/solvers/test_solver_contract.py), validated when the plug-in is constructed: a bad value fails before
   any work, naming its key (``solver.<key>``);
 * ``schemes``: the integration schemes (integrator names) it accepts (None = any), ``transcription``: how the harness
   hands it the task — ``hard`` (the implicit OCP with hard constraints), ``penalty`` (hard terms as

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 from problems import validation as check
 from solvers.base import Problem, Solver, SolverOptions
-from solvers.crocoddyl_fddp import build_problem, run_native
+from solvers.crocoddyl_problem import build_problem, run_native
 from solvers.result import Result
 
 

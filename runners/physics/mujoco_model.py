@@ -28,7 +28,7 @@ velocity in the base frame); MuJoCo's free joint ``qpos = [p, quat (w, x, y, z),
 ``qvel = [ṗ (world frame), ω_body, q̇_joints]``. So ``v_mj = S v_pin`` with
 ``S = blkdiag(R, I₃, I)`` (orthogonal), hence ``M_mj = S M_pin Sᵀ``, ``τ_mj = S τ_pin`` and, since
 ``d/dt(R v_lin) = R (ω × v_lin + v̇_lin)``, ``c_mj = S (nle_pin − M_pin [ω × v_lin; 0; 0])``
-(`MjRobot.pinocchio_dynamics_in_mujoco_coordinates`; checked in tests/test_replay.py).
+(`MjRobot.pinocchio_dynamics_in_mujoco_coordinates`; checked in tests/runners/test_replay.py).
 """
 from __future__ import annotations
 

@@ -45,7 +45,7 @@ class TraceFigure:
     seed: int = 0
 
 
-#: must match configs/experiment/figure{1,2}.yaml (tests/test_experiments.py checks it)
+#: must match configs/experiment/figure{1,2}.yaml (tests/runners/test_experiments.py checks it)
 FIGURE1 = TraceFigure("figure1", "Fig. 1 — Acrobot, IDDP + variational integrator", "acrobot", "iddp", "variational", 0.1)
 FIGURE2 = TraceFigure("figure2", "Fig. 2 — Solo-8 bowing, IDDP + constrained variational integrator",
                       "solo8_bowing", "iddp", "variational_constrained", 0.02)

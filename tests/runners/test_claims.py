@@ -255,7 +255,7 @@ def test_every_claim_every_protocol_and_markdown():
 
 def test_claims_read_the_collected_records(tmp_path):
     """Through the real pipeline: records written, collected, then the claims."""
-    from tests.test_tables import frame as collected, make_record
+    from tests.runners.test_tables import frame as collected, make_record
 
     recs = [make_record(m, dt, s, energy=1.0) for m in ("iddp_euler", "iddp_variational") for dt in DTS for s in SEEDS]
     df = collected(tmp_path, recs)
@@ -264,7 +264,7 @@ def test_claims_read_the_collected_records(tmp_path):
 
 
 def test_cli_writes_the_claims_table(tmp_path, capsys):
-    from tests.test_tables import frame as collected, make_record
+    from tests.runners.test_tables import frame as collected, make_record
 
     recs = [make_record("iddp_euler", dt, s) for dt in DTS for s in SEEDS]
     collected(tmp_path, recs)  # writes tmp_path/rec/*.json

@@ -8,7 +8,7 @@ import sys
 from runners import records
 
 from runners.reporting import claims, collect, reference, report, tables
-from tests.test_tables import make_record
+from tests.runners.test_tables import make_record
 
 REF = reference.REFERENCE
 

@@ -12,7 +12,7 @@ import pytest
 
 from runners.records import REQUIRED, TRACE_KEYS, read_record
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 FAST = ("problem=acrobot", "dt=0.1", "solver.max_iter=2", "print_every=1")
 
 PLUGIN = textwrap.dedent('''

@@ -1,6 +1,6 @@
 """runners.reporting.agreement: this machine's runs paired with the reference runs by configuration."""
 from runners.reporting import agreement, report, tables
-from tests.test_tables import frame, make_record
+from tests.runners.test_tables import frame, make_record
 
 
 def test_pairs_by_configuration_and_counts_each_kind_of_agreement(tmp_path):

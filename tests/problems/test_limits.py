@@ -9,7 +9,7 @@ from integrators.euler import SemiImplicitEuler
 from problems import ur5_waypoints
 from problems.spec import transcribe
 from runners.metrics import evaluate
-from solvers.crocoddyl_fddp import build_problem
+from solvers.crocoddyl_problem import build_problem
 from solvers.result import Result
 
 DT = 0.1

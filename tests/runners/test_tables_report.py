@@ -2,7 +2,7 @@
 import pytest
 
 from runners.reporting import report, tables
-from tests.test_tables import frame, make_record
+from tests.runners.test_tables import frame, make_record
 
 
 @pytest.mark.parametrize("value, text, published, mark", [

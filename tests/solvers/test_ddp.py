@@ -3,7 +3,7 @@ and the Newton simulator.
 
 (a) Crocoddyl cross-check. With the default cost-Hessian model (``hessian="residual"``:
     Gauss–Newton on the cost residuals, which is Crocoddyl's) our solver and Crocoddyl's
-    ``SolverFDDP`` / ``SolverDDP`` on the native problem of `solvers.crocoddyl_fddp.build_problem`
+    ``SolverFDDP`` / ``SolverDDP`` on the native problem of `solvers.crocoddyl_problem.build_problem`
     (RK4 with ``rk4_cost: node``) take the same steps with the same regularization schedule:
     the first five iterates agree to 1e-8 in cost, trajectory, step length and ρ, from the
     shared guess and from an infeasible one (gaps open), and a full solve ends at the same
@@ -32,7 +32,7 @@ from problems import acrobot, ur5_waypoints
 from problems.lq import lq_ocp, random_lq, solve_lq_kkt
 from problems.spec import initial_guess, transcribe
 from solvers import ddp
-from solvers.crocoddyl_fddp import build_problem
+from solvers.crocoddyl_problem import build_problem
 
 DT = 0.05
 W_G = 600.0
@@ -315,7 +315,7 @@ def test_config_file_instantiates_the_plugin():
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    root = Path(__file__).resolve().parents[1] / "configs"
+    root = Path(__file__).resolve().parents[2] / "configs"
     solver = instantiate(OmegaConf.load(root / "solver" / "ddp.yaml"))
     assert isinstance(solver, ddp.DDP) and solver.opt == ddp.DDPOptions()
     for integrator in ("euler", "rk4", "variational"):

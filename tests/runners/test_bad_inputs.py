@@ -22,7 +22,7 @@ from runners import targets
 from runners.progress import REJECTED_FILE
 from solvers.base import Solver
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 
 # (overrides, substrings the message must contain: the key, and the value or what is allowed)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SWEEP = ("problem=ur5_waypoints", "solver=iddp", "integrator=euler", "solver.max_iter=3", "seed=0,1", "dt=0.05,0.1",
          "verbose=false")
 NAMES = {f"ur5_waypoints-euler-iddp-dt{dt}-seed{s}[solver.max_iter=3]" for dt in ("0.05", "0.1") for s in (0, 1)}

@@ -16,7 +16,7 @@ from integrators.euler import SemiImplicitEuler
 from problems import acrobot
 from solvers.result import Result
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SOLVER_YAMLS = sorted((ROOT / "configs" / "solver").glob("*.yaml"))
 
 

@@ -17,7 +17,7 @@ from hydra.utils import instantiate
 
 from runners.records import read_record
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_submitit_local_sweep_writes_both_records(tmp_path):

@@ -19,7 +19,7 @@ import numpy as np
 from problems import codegen
 from runners.records import read_record
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 N = 200  # stages of the fake trajectories; with a 400-entry trace a record is ~60 kB: not one write() call
 
 WRITER = textwrap.dedent('''

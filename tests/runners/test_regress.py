@@ -8,7 +8,7 @@ import pytest
 
 from runners.regress import compare, load_experiment
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TOL = load_experiment()["tolerances"]
 
 

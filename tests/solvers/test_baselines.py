@@ -17,7 +17,8 @@ from integrators.rk4 import RK4
 from problems import acrobot, ur5_waypoints
 from problems.spec import initial_guess, transcribe
 from problems.terms import Term
-from solvers.crocoddyl_fddp import CrocoddylFDDP, build_problem, compile_term
+from solvers.crocoddyl_fddp import CrocoddylFDDP
+from solvers.crocoddyl_problem import build_problem, compile_term
 from solvers.base import UnsupportedProblem
 from solvers.csqp import CSQP
 from solvers.iddp import IDDP

@@ -9,7 +9,7 @@ import pytest
 from problems.lq import lq_ocp, random_lq, solve_lq_kkt
 from solvers import iddp
 
-#: as tests/test_iddp_lq.py: ε* = 1e-10 on ‖∇L‖∞, solution errors ~ ε*/σ_min (σ_min ≳ 1 here)
+#: as tests/solvers/test_iddp_lq.py: ε* = 1e-10 on ‖∇L‖∞, solution errors ~ ε*/σ_min (σ_min ≳ 1 here)
 OPTIONS = {"tol_primal": 1e-11, "tol_dual": 1e-10}
 VARIANTS = {"paper": {}, "feasible": {"rollout": "nonlinear", "multiplier_update": "primal",
                                       "mu_dynamics_factor": 1e4, "tol_dual": 1e-8}}

@@ -14,7 +14,7 @@ from runners.physics import mujoco_model  # noqa: F401  (first: picks the offscr
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def read_rrd(path) -> dict:
