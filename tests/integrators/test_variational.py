@@ -15,10 +15,11 @@ from integrators.euler import SemiImplicitEuler
 from integrators.rk4 import RK4
 from integrators.simulate import NewtonStepper, simulate
 from integrators.variational import ConstrainedVariationalIntegrator, VariationalIntegrator
+from problems import solo
 from problems.robot import Robot
 from problems.spec import ProblemSpec
 
-FEET = ["FL_FOOT", "FR_FOOT", "HL_FOOT", "HR_FOOT"]
+FEET = list(solo.FEET)
 
 
 @lru_cache(maxsize=None)
@@ -27,12 +28,10 @@ def robot(name: str) -> Robot:
 
 
 def standing_spec(name: str) -> ProblemSpec:
-    """Solo on its four feet, feet at z = 0 (the Solo tasks' contact setup)."""
+    """Solo on its four feet, feet at z = 0 (the Solo tasks' contact setup, problems/solo.py)."""
     r = robot(name)
-    q0 = r.model.referenceConfigurations["standing"].copy()
-    q0[2] -= r.frame_position(q0, FEET[0])[2]
-    return ProblemSpec(name=f"{name}_standing", robot=r, T=1.0, q0=q0, v0=np.zeros(r.nv), terms=[],
-                       contact_frames=list(FEET))
+    return ProblemSpec(name=f"{name}_standing", robot=r, T=1.0, q0=solo.standing_configuration(r),
+                       v0=np.zeros(r.nv), terms=[], contact_frames=FEET)
 
 
 def random_state(r: Robot, sp, rng) -> np.ndarray:
