@@ -9,7 +9,7 @@ from typing import Callable
 
 from problems import validation as check
 from solvers.base import Problem, Solver, SolverOptions
-from solvers.crocoddyl_problem import RK4_COST_MODES, build_problem, is_control_box, run_native
+from solvers.crocoddyl_problem import RK4_COST_MODES, NativeSolve, build_problem, is_control_box
 from solvers.result import Result
 
 
@@ -96,13 +96,13 @@ class CrocoddylFDDP(Solver):
         if o.verbose:
             cbs.append(crocoddyl.CallbackVerbose())
         solver.setCallbacks(cbs)
-        self._solver, self._guess = solver, (problem.xs0, problem.us0)
+        extra = () if o.reg_init is None else (float(o.reg_init),)
+        self._job = NativeSolve(solver, problem.xs0, problem.us0, o.max_iter, self._trace, self.name, extra,
+                                why_stopped=lambda: f"Crocoddyl stopped after {len(self._trace)} iterations "
+                                f"(regularization reached its maximum {solver.reg_max:g})")
 
     def run(self) -> None:
-        extra = () if self.opt.reg_init is None else (float(self.opt.reg_init),)
-        self._result = run_native(self._solver, *self._guess, self.opt.max_iter, self._trace, self.name, extra,
-                                  why_stopped=lambda: f"Crocoddyl stopped after {len(self._trace)} iterations "
-                                  f"(regularization reached its maximum {self._solver.reg_max:g})")
+        self._job.run()
 
     def result(self) -> Result:
-        return self._result
+        return self._job.result()

@@ -29,7 +29,7 @@ Objective bookkeeping, so the Crocoddyl total cost equals the transcription's:
   uses Crocoddyl's RK cost quadrature as is (a different objective).
 
 Gains: Crocoddyl's rollout is ``u = ū − k − K(x ⊖ x̄)``; ``Result.K`` follows the
-suite's convention ``δu = K δx`` and is therefore ``−solver.K`` (`run_native`).
+suite's convention ``δu = K δx`` and is therefore ``−solver.K`` (`NativeSolve`).
 """
 from __future__ import annotations
 
@@ -413,23 +413,38 @@ def as_array(seq) -> np.ndarray:
     return np.array([np.asarray(a, float) for a in seq])
 
 
-def run_native(solver, xs0, us0, max_iter: int, trace: list, name: str, extra_args=(),
-               why_stopped: Callable[[], str] = str, count_iterations: bool = False) -> Result:
-    """``solver.solve`` of a Crocoddyl-style solver (Crocoddyl, mim-solvers) and its `Result`: status from
-    the returned flag and the iteration count (``solver.iter`` when ``count_iterations``, else the trace
-    length); a raised exception is the ``error`` status; ``why_stopped()`` explains a stop short of max_iter."""
-    try:
-        converged = solver.solve(list(xs0), list(us0), int(max_iter), False, *extra_args)
-    except Exception as exc:  # noqa: BLE001 — a crashed solve is a record, not a crash
-        return Result(status="error", xs=xs0, us=us0, iterations=len(trace), trace=trace,
-                      message=f"{type(exc).__name__}: {exc}", solver=name)
-    xs, us = as_array(solver.xs), as_array(solver.us)
-    iterations = int(solver.iter) if count_iterations else len(trace)
-    if converged:
-        status, message = "converged", ""
-    elif max(iterations, len(trace)) >= max_iter:
-        status, message = "max_iter", ""
-    else:
-        status, message = "diverged", why_stopped()
-    K = -as_array(solver.K).reshape(len(us), us.shape[1], -1)
-    return Result(status=status, xs=xs, us=us, iterations=iterations, trace=trace, K=K, message=message, solver=name)
+class NativeSolve:
+    """One ``solver.solve`` of a Crocoddyl-style solver (Crocoddyl, mim-solvers) from the guess: `run` is the
+    solve alone (what the harness times), `result` its `Result` — status from the returned flag and the
+    iteration count (``solver.iter`` when ``count_iterations``, else the trace length), a raised exception
+    as the ``error`` status, ``why_stopped()`` explaining a stop short of ``max_iter``."""
+
+    def __init__(self, solver, xs0, us0, max_iter: int, trace: list, name: str, extra_args=(),
+                 why_stopped: Callable[[], str] = str, count_iterations: bool = False):
+        self.solver, self.xs0, self.us0, self.max_iter = solver, xs0, us0, int(max_iter)
+        self.trace, self.name, self.extra_args = trace, name, tuple(extra_args)
+        self.why_stopped, self.count_iterations = why_stopped, count_iterations
+        self.converged, self.error = None, None
+
+    def run(self) -> None:
+        try:
+            self.converged = self.solver.solve(list(self.xs0), list(self.us0), self.max_iter, False, *self.extra_args)
+        except Exception as exc:  # noqa: BLE001 — a crashed solve is a record, not a crash
+            self.error = exc
+
+    def result(self) -> Result:
+        if self.error is not None:
+            return Result(status="error", xs=self.xs0, us=self.us0, iterations=len(self.trace), trace=self.trace,
+                          message=f"{type(self.error).__name__}: {self.error}", solver=self.name)
+        solver = self.solver
+        xs, us = as_array(solver.xs), as_array(solver.us)
+        iterations = int(solver.iter) if self.count_iterations else len(self.trace)
+        if self.converged:
+            status, message = "converged", ""
+        elif max(iterations, len(self.trace)) >= self.max_iter:
+            status, message = "max_iter", ""
+        else:
+            status, message = "diverged", self.why_stopped()
+        K = -as_array(solver.K).reshape(len(us), us.shape[1], -1)
+        return Result(status=status, xs=xs, us=us, iterations=iterations, trace=self.trace, K=K, message=message,
+                      solver=self.name)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 from problems import validation as check
 from solvers.base import Problem, Solver, SolverOptions
-from solvers.crocoddyl_problem import build_problem, run_native
+from solvers.crocoddyl_problem import NativeSolve, build_problem
 from solvers.result import Result
 
 
@@ -112,12 +112,12 @@ class CSQP(Solver):
         if o.verbose:
             cbs.append(mim_solvers.CallbackVerbose())
         solver.setCallbacks(cbs)
-        self._solver, self._guess = solver, (problem.xs0, problem.us0)
+        self._job = NativeSolve(solver, problem.xs0, problem.us0, o.max_iter, self._trace, self.name,
+                                why_stopped=lambda: f"CSQP stopped at iteration {solver.iter} "
+                                "(no acceptable step or QP failure)", count_iterations=True)
 
     def run(self) -> None:
-        self._result = run_native(self._solver, *self._guess, self.opt.max_iter, self._trace, self.name,
-                                  why_stopped=lambda: f"CSQP stopped at iteration {self._solver.iter} "
-                                  "(no acceptable step or QP failure)", count_iterations=True)
+        self._job.run()
 
     def result(self) -> Result:
-        return self._result
+        return self._job.result()
