@@ -6,7 +6,7 @@ measured in the same run; IDDP's per-phase breakdown; scaling with N; performanc
     python -m runners.bench --quick    # a first look
     python -m runners.bench --report-only   # BENCH.md again from results/bench/bench.json (the raw measurements)
 
-Only the solve is timed (each plug-in reports ``timings["solve"]``: problem building,
+Only the solve is timed (the harness times each plug-in's ``run()``, ``timings["solve"]``: problem building,
 code loading and the initial guess are excluded for every solver alike).
 """
 from __future__ import annotations
@@ -42,10 +42,25 @@ def problem(name: str, seed: int = 0, **overrides):
     return instantiate(cfg, "problem", seed=seed)
 
 
+class PhaseClock:
+    """Accumulated wall time per phase of an IDDP iteration (``iddp.solve(clock=...)``), for the breakdown
+    table. Plain tic/toc: a context manager per phase costs more than some phases at small N."""
+
+    tic = staticmethod(time.perf_counter)
+
+    def __init__(self):
+        self.totals: dict[str, float] = {}
+
+    def toc(self, phase: str, t0: float) -> None:
+        self.totals[phase] = self.totals.get(phase, 0.0) + time.perf_counter() - t0
+
+
 def measure(solver, spec, integrator, dt: float) -> dict:
-    """One solve: status, iterations, solve time, time per iteration, IDDP's phase times."""
+    """One solve: status, iterations, solve time (the harness's), time per iteration, IDDP's phase times."""
     from runners.metrics import evaluate
 
+    if hasattr(solver, "phase_clock"):
+        solver.phase_clock = PhaseClock()
     res = solver.solve_problem(spec, integrator, dt)
     solve_s = float(res.timings.get("solve", math.nan))
     it = max(int(res.iterations), 1)
@@ -54,7 +69,9 @@ def measure(solver, spec, integrator, dt: float) -> dict:
     except Exception:  # noqa: BLE001 — an unevaluable result is simply not a success
         success = False
     return {"status": res.status, "success": success, "iterations": int(res.iterations), "solve_s": solve_s,
-            "per_iter_s": solve_s / it, "phases": {k: v / it for k, v in res.timings.items() if k in PHASES}}
+            "per_iter_s": solve_s / it,
+            "phases": {k: v / it for k, v in getattr(solver, "phase_clock", None).totals.items() if k in PHASES}
+            if getattr(solver, "phase_clock", None) is not None else {}}
 
 
 def run_grid(cfg: dict, entries: dict, log) -> list[dict]:

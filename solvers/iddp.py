@@ -16,7 +16,6 @@ AL through their shifted residual ``b − Π(b + λᵏ/μ)`` (solvers/box_rows.p
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, replace
 from typing import Callable
 
@@ -380,8 +379,10 @@ def warm_up(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions) -> None:
 
 
 def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dict | None = None,
-          callback: Callable[[dict], None] | None = None) -> Result:
-    """Solve ``ocp`` from the guess ``(xs0, us0)`` (multipliers start at zero)."""
+          callback: Callable[[dict], None] | None = None, clock=None) -> Result:
+    """Solve ``ocp`` from the guess ``(xs0, us0)`` (multipliers start at zero). ``clock``: an object with
+    ``tic() -> t0`` and ``toc(phase, t0)`` that accumulates time per phase (``make bench``'s breakdown,
+    runners/bench.py:PhaseClock); none by default: the solver keeps no stopwatch."""
     opt = options if isinstance(options, IDDPOptions) else IDDPOptions.from_dict(options)
     opt.validate()
     xs, us = np.array(xs0, float), np.array(us0, float)
@@ -399,7 +400,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     rho = opt.rho_init
     pd = opt.merit == "pdal"
     trace: list[dict] = []
-    clock = _PhaseClock()
+    clock = clock if clock is not None else _NO_CLOCK
     status, message, K_last = "max_iter", "", None
     dx0 = ocp.space.difference(xs[0], ocp.x0)
     nd = ocp.n_dynamics
@@ -527,20 +528,24 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         lams = lams.copy()
         lams[:, :nd] *= s_dyn  # λ of the task rows = s·λ of the scaled rows
     return Result(status=status, xs=xs, us=us, iterations=len(trace) - 1, trace=trace, lams=lams, lamT=lamT,
-                  timings=clock.totals, K=K_last, message=message, solver="iddp")
+                  timings=dict(getattr(clock, "totals", {})), K=K_last, message=message, solver="iddp")
 
 
-class _PhaseClock:
-    """Accumulated wall time per phase of the iteration (for `make bench`'s breakdown).
-    Plain tic/toc: a context manager per phase cost more than some phases at small N."""
+class _NoClock:
+    """The default phase clock: keeps no time."""
 
-    tic = staticmethod(time.perf_counter)
+    totals: dict = {}
 
-    def __init__(self):
-        self.totals: dict[str, float] = {}
+    @staticmethod
+    def tic() -> float:
+        return 0.0
 
-    def toc(self, phase: str, t0: float) -> None:
-        self.totals[phase] = self.totals.get(phase, 0.0) + time.perf_counter() - t0
+    @staticmethod
+    def toc(phase: str, t0: float) -> None:
+        pass
+
+
+_NO_CLOCK = _NoClock()
 
 
 def _armijo(be, trials, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
@@ -650,6 +655,8 @@ class IDDP(Solver):
 
     name = "iddp"
     Options = IDDPOptions
+    #: set by a caller that wants the time per phase (runners/bench.py); None: no timing inside the solver
+    phase_clock = None
 
     def transcribe_options(self) -> dict:
         return dict(compile=self.opt.compile, cache_dir=self.opt.cache_dir)
@@ -660,7 +667,7 @@ class IDDP(Solver):
 
     def run(self) -> None:
         p = self._problem
-        self._result = solve(p.ocp, p.xs0, p.us0, self.opt, callback=self._callback)
+        self._result = solve(p.ocp, p.xs0, p.us0, self.opt, callback=self._callback, clock=self.phase_clock)
 
     def result(self) -> Result:
         return self._result

@@ -34,7 +34,6 @@ implemented).
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -239,14 +238,10 @@ class NLPRun:
 
 
 def solve_nlp(ocp, xs0, us0, plugin: str = "ipopt", **kwargs) -> Result:
-    """`NLPRun` in one call (build, solve, result), with the solve's wall time in ``timings["solve"]``."""
+    """`NLPRun` in one call (build, solve, result), untimed (the plug-ins are timed by the harness)."""
     job = NLPRun(ocp, xs0, us0, plugin, **kwargs)
-    t0 = time.perf_counter()
     job.run()
-    elapsed = time.perf_counter() - t0
-    res = job.result()
-    res.timings["solve"] = elapsed
-    return res
+    return job.result()
 
 
 def _violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:

@@ -85,3 +85,27 @@ def test_the_harness_times_run_only(monkeypatch):
     assert res.timings["solve"] == 2.5
     assert res.xs.shape == (round(spec.T / 0.1) + 1, spec.x0.size)
     np.testing.assert_array_equal(res.xs[0], spec.x0)  # the shared guess: x0 held
+
+
+def test_plugins_keep_no_stopwatch():
+    """Only the harness's sequence (solvers/base.py:Solver.solve_problem) reads a clock; IDDP's phase
+    breakdown comes from a clock the caller passes in (runners/bench.py:PhaseClock)."""
+    for f in sorted((ROOT / "solvers").glob("*.py")):
+        if f.name == "base.py":
+            continue
+        text = f.read_text()
+        assert not re.search(r"perf_counter|time\.time\(|^import time|^from time import", text, re.M), f.name
+
+
+def test_the_phase_clock_is_the_callers():
+    from integrators.euler import SemiImplicitEuler as Euler
+    from runners.bench import PhaseClock
+    from solvers.iddp import IDDP
+
+    spec = acrobot.build()
+    solver = IDDP(compile=False, max_iter=3)
+    assert solver.solve_problem(spec, Euler(), 0.1).timings.keys() == {"solve"}
+    solver.phase_clock = PhaseClock()
+    res = solver.solve_problem(spec, Euler(), 0.1)
+    assert {"derivatives", "backward_pass", "line_search"} <= set(res.timings) <= set(solver.phase_clock.totals) | {"solve"}
+    assert sum(v for k, v in res.timings.items() if k != "solve") <= res.timings["solve"]
