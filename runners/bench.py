@@ -31,10 +31,19 @@ CONFIG = ROOT / "configs" / "experiment" / "bench.yaml"
 PHASES = ("derivatives", "backward_pass", "linear_rollout", "line_search")
 
 
+def group_config(kind: str, name: str):
+    """``configs/<kind>/<name>.yaml`` with the configs of its ``defaults`` list merged under it (as Hydra
+    composes a group option that extends another, e.g. ``iddp_feasible`` on ``iddp``)."""
+    cfg = OmegaConf.load(ROOT / "configs" / kind / f"{name}.yaml")
+    parents = [d for d in cfg.get("defaults", []) if isinstance(d, str) and d != "_self_"]
+    base = [group_config(kind, p) for p in parents]
+    cfg = OmegaConf.merge(*base, cfg) if base else cfg
+    return OmegaConf.masked_copy(cfg, [k for k in cfg if k != "defaults"])
+
+
 def plugin(kind: str, name: str, overrides: dict | None = None):
     """A solver / integrator instance from its config file, with overrides."""
-    cfg = OmegaConf.load(ROOT / "configs" / kind / f"{name}.yaml")
-    return instantiate(OmegaConf.merge(cfg, overrides or {}), kind)
+    return instantiate(OmegaConf.merge(group_config(kind, name), overrides or {}), kind)
 
 
 def problem(name: str, seed: int = 0, **overrides):

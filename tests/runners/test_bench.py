@@ -65,3 +65,19 @@ def test_bench_entries_are_the_method_registry(tmp_path):
                    "toy_euler": {"solver": "toy", "integrator": "euler", "options": {"x": 1}}}
     assert bench.bench_entries({"entries": {"a": {"solver": "s", "integrator": "euler"}}}, tmp_path) == {
         "a": {"solver": "s", "integrator": "euler"}}
+
+
+def test_every_bench_entry_instantiates():
+    """The bench builds each registry method's solver from its YAML, extended ones (iddp_feasible on iddp)
+    composed as Hydra composes them."""
+    from omegaconf import OmegaConf
+
+    from runners import bench
+
+    cfg = OmegaConf.to_container(OmegaConf.load(bench.CONFIG), resolve=True)["bench"]
+    entries = bench.bench_entries(cfg)
+    assert {"iddp_euler", "croco_euler", "iddp_feasible_euler", "ipopt_euler"} <= set(entries)
+    for label, e in entries.items():
+        solver = bench.plugin("solver", e["solver"], e.get("options"))
+        assert hasattr(solver, "solve_problem"), label
+    assert bench.plugin("solver", "iddp_feasible").opt.rollout == "nonlinear"
