@@ -192,6 +192,17 @@ def read_record(path: str | os.PathLike) -> dict:
     return validate_record(record, source=str(path))
 
 
+def read_keys(records_dir: str | os.PathLike, keys) -> list[dict]:
+    """The records ``<key>.json`` of ``records_dir`` for ``keys`` (missing or unreadable ones skipped)."""
+    out = []
+    for k in keys:
+        try:
+            out.append(json.loads((Path(records_dir) / f"{k}.json").read_text()))
+        except (OSError, json.JSONDecodeError):
+            continue
+    return out
+
+
 def read_records(records_dir: str | os.PathLike) -> list[dict]:
     """Every ``*.json`` record of ``records_dir``, validated, in file-name order."""
     return [read_record(p) for p in sorted(Path(records_dir).glob("*.json"))]

@@ -39,9 +39,3 @@ class BoxRows:
         """Rows whose shifted point ``b + λᵏ/μ`` is inside the box (Π's Jacobian is 0 there)."""
         z = b + lam_k / mu
         return (z >= self.lower) & (z <= self.upper)
-
-    def violation(self, b: np.ndarray) -> float:
-        """``max`` of ``b − upper``, ``lower − b`` and 0."""
-        if b.size == 0:
-            return 0.0
-        return float(max(np.max(b - self.upper), np.max(self.lower - b), 0.0))

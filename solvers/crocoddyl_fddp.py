@@ -53,10 +53,8 @@ class CrocoddylOptions(SolverOptions):
     verbose: bool = False
 
     def validate(self) -> None:
-        if self.variant not in SOLVER_VARIANTS:
-            raise ValueError(f"solver.variant must be one of {list(SOLVER_VARIANTS)}, got {self.variant!r}")
-        if self.rk4_cost not in RK4_COST_MODES:
-            raise ValueError(f"solver.rk4_cost must be one of {list(RK4_COST_MODES)}, got {self.rk4_cost!r}")
+        check.choice("solver.variant", self.variant, SOLVER_VARIANTS)
+        check.choice("solver.rk4_cost", self.rk4_cost, RK4_COST_MODES)
         check.real("solver.penalty_weight", self.penalty_weight, gt=0)
         check.integer("solver.max_iter", self.max_iter, ge=0)
         check.real("solver.th_stop", self.th_stop, gt=0)

@@ -112,12 +112,9 @@ class DDPOptions(SolverOptions):
     cache_dir: str | None = None  #: where the compiled libraries go (None: the default cache)
 
     def validate(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ValueError(f"solver.variant must be one of {list(VARIANTS)}, got {self.variant!r}")
-        if self.hessian not in HESSIANS:
-            raise ValueError(f"solver.hessian must be one of {list(HESSIANS)}, got {self.hessian!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"solver.backend must be one of {list(BACKENDS)}, got {self.backend!r}")
+        check.choice("solver.variant", self.variant, VARIANTS)
+        check.choice("solver.hessian", self.hessian, HESSIANS)
+        check.choice("solver.backend", self.backend, BACKENDS)
         check.integer("solver.max_iter", self.max_iter, ge=0)
         check.integer("solver.n_alphas", self.n_alphas, ge=1)
         check.integer("solver.newton_max_iter", self.newton_max_iter, ge=0)

@@ -27,3 +27,14 @@ def random_state(robot: Robot, rng: np.random.Generator, v_scale: float = 1.0) -
     lo, hi = np.maximum(m.lowerPositionLimit, -np.pi), np.minimum(m.upperPositionLimit, np.pi)
     q = pin.randomConfiguration(m, lo, hi)
     return np.concatenate([q, v_scale * rng.standard_normal(robot.nv)])
+
+
+def write_method_yaml(directory, name: str, solver: str, integrator: str, label: str, group: str, order: int):
+    """``<directory>/<name>.yaml``: a method (solver, integrator) with its ``table_row`` (runners/methods.py)."""
+    from pathlib import Path
+
+    path = Path(directory) / f"{name}.yaml"
+    path.write_text(f"# @package _global_\ndefaults:\n  - override /solver: {solver}\n"
+                    f"  - override /integrator: {integrator}\n"
+                    f'table_row: {{label: "{label}", integrator_label: {integrator}, group: {group}, order: {order}}}\n')
+    return path

@@ -49,18 +49,9 @@ def limited_runs(recs: list[dict]) -> dict[tuple, dict]:
 
 def records_of(df, records_dir: str | Path) -> list[dict]:
     """The records of the collected runs ``df`` that belong to the limited protocol (read from ``records_dir``)."""
-    import json
-
     if df is None or len(df) == 0:
         return []
-    keys = df.loc[df["run_name"].map(protocol_of_name) == PROTOCOL, "key"]
-    out = []
-    for k in keys:
-        try:
-            out.append(json.loads((Path(records_dir) / f"{k}.json").read_text()))
-        except (OSError, json.JSONDecodeError):
-            continue
-    return out
+    return records.read_keys(records_dir, df.loc[df["run_name"].map(protocol_of_name) == PROTOCOL, "key"])
 
 
 def _replay(rec: dict, key: str) -> float:

@@ -112,16 +112,6 @@ def _mark_counts(rows: list[list[str]]) -> str:
 
 # -- provenance ------------------------------------------------------------------------------------------
 
-def _read_records(records_dir: Path, keys) -> list[dict]:
-    out = []
-    for k in keys:
-        try:
-            out.append(json.loads((records_dir / f"{k}.json").read_text()))
-        except (OSError, json.JSONDecodeError):
-            continue
-    return out
-
-
 def _duration(seconds: float) -> str:
     s = int(round(seconds))
     return f"{s // 3600}h{(s % 3600) // 60:02d}m{s % 60:02d}s" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
@@ -143,7 +133,7 @@ def provenance_section(df: pd.DataFrame, records_dir: Path) -> list[str]:
                             f"`{r.git_sha}`", str(r.n), str(r.first), str(r.last)] for r in versions.itertuples()],
                           align_right_from=5))
     machines = df.groupby(["hostname", "cpu"], dropna=False).size().reset_index(name="n")
-    sample = _read_records(records_dir, df.drop_duplicates(["hostname", "code_version"])["key"])
+    sample = records.read_keys(records_dir, df.drop_duplicates(["hostname", "code_version"])["key"])
     ncpu = {(r["provenance"].get("hostname")): r["provenance"].get("n_cpus") for r in sample}
     lines += ["", "Machines:", ""]
     lines.append(md_table(["host", "CPU", "cores", "records"],
@@ -177,7 +167,7 @@ def protocol_section(df: pd.DataFrame, records_dir: Path, protocol: Path) -> lis
     picks = runs.sort_values(["date"]).drop_duplicates(["solver", "integrator"], keep="last")
     lines += ["", "Resolved options of each method (from its newest UR5 record):", "", "<details>", ""]
     problem_shown = False
-    for rec in _read_records(records_dir, picks["key"]):
+    for rec in records.read_keys(records_dir, picks["key"]):
         opts = rec["config"]["options"]
         if not problem_shown:
             lines += [f"`problem={rec['config']['problem']}`:", "", "```json",

@@ -52,14 +52,11 @@ def test_report_only_regenerates_bench_md_from_raw_measurements(tmp_path):
 
 def test_bench_entries_are_the_method_registry(tmp_path):
     """A method YAML with a table_row is benchmarked with no other edit; explicit entries still win."""
+    from conftest import write_method_yaml
     from runners import bench
 
-    (tmp_path / "toy_euler.yaml").write_text(
-        "# @package _global_\ndefaults:\n  - override /solver: toy\n  - override /integrator: euler\n"
-        'table_row: {label: "Toy", integrator_label: Euler, group: peer, order: 1}\n')
-    (tmp_path / "paper_rk4.yaml").write_text(
-        "# @package _global_\ndefaults:\n  - override /solver: p\n  - override /integrator: rk4\n"
-        'table_row: {label: "P", integrator_label: RK4, group: paper, order: 1}\n')
+    write_method_yaml(tmp_path, "toy_euler", "toy", "euler", "Toy", "peer", 1)
+    write_method_yaml(tmp_path, "paper_rk4", "p", "rk4", "P", "paper", 1)
     got = bench.bench_entries({"methods": ["paper", "peer"], "options": {"toy_euler": {"x": 1}}}, tmp_path)
     assert got == {"paper_rk4": {"solver": "p", "integrator": "rk4", "options": None},
                    "toy_euler": {"solver": "toy", "integrator": "euler", "options": {"x": 1}}}

@@ -249,12 +249,10 @@ def test_published_values_in_the_right_cells():
 
 def test_a_method_yaml_with_a_table_row_is_a_table_row(tmp_path):
     """Adding a method is its YAML: the tables read their rows from configs/method/*.yaml."""
-    (tmp_path / "mine_rk4.yaml").write_text(
-        "# @package _global_\ndefaults:\n  - override /solver: mine\n  - override /integrator: rk4\n"
-        'table_row: {label: "Mine", integrator_label: RK4, group: peer, order: 2}\n')
-    (tmp_path / "other_euler.yaml").write_text(
-        "# @package _global_\ndefaults:\n  - override /solver: other\n  - override /integrator: euler\n"
-        'table_row: {label: "Other", integrator_label: Euler, group: peer, order: 1}\n')
+    from conftest import write_method_yaml
+
+    write_method_yaml(tmp_path, "mine_rk4", "mine", "rk4", "Mine", "peer", 2)
+    write_method_yaml(tmp_path, "other_euler", "other", "euler", "Other", "peer", 1)
     (tmp_path / "hidden.yaml").write_text("# @package _global_\ndefaults:\n  - override /solver: x\n")
     groups = tables.load_methods(tmp_path)
     assert list(groups) == ["peer"]

@@ -12,6 +12,7 @@ from hydra.utils import get_class
 from omegaconf import OmegaConf
 
 import solvers.base as base
+from runners.bench import group_config
 from integrators.euler import SemiImplicitEuler
 from problems import acrobot
 from solvers.result import Result
@@ -21,13 +22,8 @@ SOLVER_YAMLS = sorted((ROOT / "configs" / "solver").glob("*.yaml"))
 
 
 def _composed(path: Path) -> dict:
-    """A solver YAML with its ``defaults`` (another solver YAML) merged under it."""
-    cfg = OmegaConf.load(path)
-    parents = [d for d in cfg.get("defaults", []) if isinstance(d, str) and d != "_self_"]
-    merged = OmegaConf.merge(*[_composed(path.parent / f"{p}.yaml") for p in parents], cfg) if parents else cfg
-    out = OmegaConf.to_container(merged)
-    out.pop("defaults", None)
-    return out
+    """A solver YAML with its ``defaults`` merged under it, as the bench and Hydra compose it."""
+    return OmegaConf.to_container(group_config("solver", path.stem))
 
 
 @pytest.mark.parametrize("path", SOLVER_YAMLS, ids=lambda p: p.stem)

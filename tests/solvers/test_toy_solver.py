@@ -9,6 +9,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+from conftest import write_method_yaml
+
 ROOT = Path(__file__).resolve().parents[2]
 
 TOY = textwrap.dedent('''
@@ -49,9 +51,7 @@ def test_a_toy_solver_appears_in_table1_aggregates_and_bench(tmp_path):
            "IDDP_BENCH_EXTRA_TARGETS": "toy_plugins"}
     try:
         solver_yaml.write_text("_target_: toy_plugins.toy_solver.Toy\n")
-        method_yaml.write_text("# @package _global_\ndefaults:\n  - override /solver: zz_toy\n"
-                               "  - override /integrator: euler\n"
-                               'table_row: {label: "Toy", integrator_label: Euler, group: paper, order: 99}\n')
+        write_method_yaml(method_yaml.parent, "zz_toy_euler", "zz_toy", "euler", "Toy", "paper", 99)
         run = subprocess.run([sys.executable, "-m", "runners.solve", "method=zz_toy_euler", "dt=0.1", "seed=0",
                               f"records_dir={tmp_path / 'records'}", "verbose=false",
                               f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT, env=env, capture_output=True, text=True)
@@ -64,7 +64,7 @@ def test_a_toy_solver_appears_in_table1_aggregates_and_bench(tmp_path):
         solver_yaml.unlink(missing_ok=True)
         method_yaml.unlink(missing_ok=True)
     toy_rows = [r for r in out["table1"] if r[0] == "Toy"]
-    assert toy_rows and toy_rows[0][1] == "Euler"
+    assert toy_rows and toy_rows[0][1] == "euler"  # the integrator column of its table_row
     assert toy_rows[0][5].startswith("1.00")  # Δt = 100 ms: the one run, converged by its own account
     assert any("Toy" in line for line in out["aggregates"])
     assert "zz_toy_euler" in out["bench"]
