@@ -46,9 +46,9 @@ class Robot:
     @cached_property
     def sym(self):
         """CasADi symbolic dynamics (built on first use: robots are never loaded at import)."""
-        from problems.symbolic_dynamics import SymbolicDynamics
+        from problems.symbolic_dynamics import shared_symbolic_dynamics
 
-        return SymbolicDynamics(self.model)
+        return shared_symbolic_dynamics(self.model)
 
     def state_space(self, n_extra: int = 0) -> RobotStateSpace:
         return RobotStateSpace(self.sym, n_extra)

@@ -19,9 +19,11 @@ transforms) so that the generated expressions stay compact.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
 from fractions import Fraction
-from typing import Sequence, Union
+from typing import Callable, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -61,6 +63,43 @@ def _as_sx(x: ArrayLike, n: int, name: str) -> ca.SX:
     if x.numel() != n:
         raise ValueError(f"{name}: expected {n} entries, got shape {x.shape}")
     return ca.reshape(x, n, 1)
+
+
+def _traced_once(*arg_names: str) -> Callable:
+    """Build a whole-body algorithm once per model, not once per use.
+
+    Building RNEA/ABA from Python, one SX operation at a time, costs 0.1–0.25 s for the UR5,
+    and a transcription used it twice to eight times (RK4). The decorated algorithm is traced
+    once on fresh symbols into a ``casadi.Function`` (per `SymbolicDynamics`); every call then
+    evaluates that function on its arguments, which inlines the same operations into the
+    caller's SX graph (same operation count, same values; the order of the graph's nodes may
+    differ, so compiled-code cache keys differ from a graph built in place). ``arg_names``: the
+    arguments' sizes, ``q`` → ``nq``, anything else → ``nv``.
+    """
+    def decorate(algorithm):
+        @functools.wraps(algorithm)
+        def traced(self, *args):
+            sizes = [self.nq if n == "q" else self.nv for n in arg_names]
+            fn = self._traced.get(algorithm.__name__)
+            if fn is None:
+                syms = [ca.SX.sym(n, k) for n, k in zip(arg_names, sizes)]
+                fn = ca.Function(algorithm.__name__, syms, [algorithm(self, *syms)])
+                self._traced[algorithm.__name__] = fn
+            return fn(*[_as_sx(a, k, n) for a, k, n in zip(args, sizes, arg_names)])
+        return traced
+    return decorate
+
+
+_SHARED: dict[str, "SymbolicDynamics"] = {}
+
+
+def shared_symbolic_dynamics(model: pinocchio.Model) -> "SymbolicDynamics":
+    """The process's `SymbolicDynamics` of a model with this content (serialized model's sha256), so
+    that the traced algorithms are built once per robot per process, not once per run of a sweep."""
+    key = hashlib.sha256(model.saveToString().encode()).hexdigest()
+    if key not in _SHARED:
+        _SHARED[key] = SymbolicDynamics(model.copy())
+    return _SHARED[key]
 
 
 def _const(a: np.ndarray) -> ca.SX:
@@ -369,6 +408,7 @@ class SymbolicDynamics:
 
     def __init__(self, model: pinocchio.Model) -> None:
         self.model = model
+        self._traced: dict[str, ca.Function] = {}  # see `_traced_once`
         self.nq: int = int(model.nq)
         self.nv: int = int(model.nv)
         self.njoints: int = int(model.njoints)
@@ -534,6 +574,7 @@ class SymbolicDynamics:
         return _act_inv_motion(_const(frame.placement.rotation), _const(frame.placement.translation), vel)
 
     # --------------------------------------------------------------- dynamics
+    @_traced_once("q", "v", "a")
     def rnea(self, q: ArrayLike, v: ArrayLike, a: ArrayLike) -> ca.SX:
         """Inverse dynamics tau = M(q) a + C(q, v) v + g(q), == pinocchio.rnea."""
         q = _as_sx(q, self.nq, "q")
@@ -559,6 +600,7 @@ class SymbolicDynamics:
                 forces[lam] = forces[lam] + _act_force(*loc[i], forces[i])
         return ca.vertcat(*tau)
 
+    @_traced_once("q")
     def mass_matrix(self, q: ArrayLike) -> ca.SX:
         """Joint-space inertia matrix (full, symmetric), == pinocchio.crba."""
         q = _as_sx(q, self.nq, "q")
@@ -594,6 +636,7 @@ class SymbolicDynamics:
         """g(q), == pinocchio.computeGeneralizedGravity."""
         return self.rnea(q, np.zeros(self.nv), np.zeros(self.nv))
 
+    @_traced_once("q", "v", "tau")
     def aba(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> ca.SX:
         """Forward dynamics by Featherstone's articulated-body algorithm, == pinocchio.aba."""
         q = _as_sx(q, self.nq, "q")
@@ -661,6 +704,7 @@ class SymbolicDynamics:
         return ca.vertcat(*qdd)
 
     # --------------------------------------------------------------- energies
+    @_traced_once("q", "v")
     def kinetic_energy(self, q: ArrayLike, v: ArrayLike) -> ca.SX:
         """0.5 v^T M(q) v, == pinocchio.computeKineticEnergy."""
         q, v = _as_sx(q, self.nq, "q"), _as_sx(v, self.nv, "v")
@@ -668,6 +712,7 @@ class SymbolicDynamics:
         return 0.5 * sum((ca.dot(vel[i], self._inertias[i].mul(vel[i])) for i in range(1, self.njoints)),
                          ca.SX(0))
 
+    @_traced_once("q")
     def potential_energy(self, q: ArrayLike) -> ca.SX:
         """-sum_i m_i g . com_i, == pinocchio.computePotentialEnergy."""
         q = _as_sx(q, self.nq, "q")

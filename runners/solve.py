@@ -41,6 +41,7 @@ from omegaconf import DictConfig, OmegaConf
 from runners import records, targets
 from runners.metrics import evaluate
 from runners.progress import REJECTED_FILE
+from runners.sweep_validation import covering_validation
 
 #: top-level keys that change how a run is executed or reported, not what is computed
 _RUNTIME_KEYS = {"problem", "integrator", "solver", "method", "experiment", "dt", "seed", "force", "records_dir",
@@ -394,5 +395,7 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    with targets.hydra_guard():  # the composed config's _target_s are checked before Hydra instantiates any
+    # the composed config's _target_s are checked before Hydra instantiates any; a sweep composes one
+    # job per swept value up front, not every job (runners/sweep_validation.py)
+    with targets.hydra_guard(), covering_validation():
         main()
