@@ -9,6 +9,8 @@ an implicit one (variational, contact) in a few.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import casadi as ca
 import numpy as np
 
@@ -93,10 +95,11 @@ def policy_rollout(ocp: OCP) -> PolicyRollout:
     return ocp.evaluators["policy_rollout"]
 
 
-def newton_solve(FJ: ca.Function, args: tuple, y: np.ndarray, space, tol: float, max_iter: int):
+def newton_solve(FJ: Callable, args: tuple, y: np.ndarray, space, tol: float, max_iter: int):
     """Damped Newton on ``F(*args, y) = 0`` for ``y`` on the state manifold: ``F_y δy = −F`` in least
     squares (``lstsq``: a rank-deficient ``F_y``, e.g. Solo-8's redundant foot rows, still gives the
-    minimum-norm step), ``y ← y ⊕ αδy`` with backtracking on ``‖F‖₂``. ``FJ(*args, y) -> (F, F_y)``.
+    minimum-norm step), ``y ← y ⊕ αδy`` with backtracking on ``‖F‖₂``. ``FJ(*args, y) -> (F, F_y)`` (a
+    ``casadi.Function`` or a callable returning arrays; the arrays may be overwritten by its next call).
     Returns ``(y, iterations, ‖F‖∞)``."""
     r, J = (np.asarray(a) for a in FJ(*args, y))
     r = r.ravel()
@@ -137,7 +140,16 @@ class StageNewton:
         F = ocp.stage_constraint(x, u, sp.integrate_sym(y, dy), p)[:nd]
         Jy = ca.substitute(ca.jacobian(F, dy), dy, ca.DM.zeros(sp.ndx))
         F0 = ca.substitute(F, dy, ca.DM.zeros(sp.ndx))
-        self._FJ = ca.Function("stage_F_and_Fy", [x, u, p, y], [F0, Jy])
+        # compiled with the OCP, evaluated on bound NumPy memory: a shooting solver calls it per stage,
+        # Newton step and trial, where converting arrays to and from DM cost more than the evaluation
+        fj = BufferedFunction(ocp.maybe_compiled(ca.Function("stage_F_and_Fy", [x, u, p, y], [ca.densify(F0), ca.densify(Jy)])), None,
+                              persistent=True)
+
+        def FJ(*args):
+            r, JyT = fj.call_all(*args)  # (1, nd) and F_yᵀ (ndx, nd): outputs come back transposed
+            return r.reshape(-1), JyT.T
+
+        self._FJ = FJ
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         return constant_velocity_guess(self.space, x, self.ocp.dt)

@@ -7,6 +7,7 @@ peers) and its entry to `make bench`. Light on purpose (OmegaConf only): `runner
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -28,7 +29,19 @@ class Method:
 
 def load_methods(method_dir: Path = METHOD_DIR) -> dict[str, tuple[Method, ...]]:
     """``{group: methods in order}`` from the method YAMLs that carry a ``table_row`` (the solver and
-    integrator from their ``override /solver`` and ``override /integrator`` defaults)."""
+    integrator from their ``override /solver`` and ``override /integrator`` defaults).
+
+    Read again only when a file of ``method_dir`` changed (name, size, modification time): the
+    ``${methods:…}`` resolver runs at every composition of a sweep's jobs, and parsing the YAMLs
+    each time cost ~0.35 s per job."""
+    paths = sorted(Path(method_dir).glob("*.yaml"))
+    stamp = tuple((p.name, st.st_size, st.st_mtime_ns) for p in paths for st in [p.stat()])
+    return dict(_parse_methods(str(method_dir), stamp))
+
+
+@lru_cache(maxsize=8)
+def _parse_methods(method_dir: str, stamp: tuple) -> dict[str, tuple[Method, ...]]:
+    """`load_methods` for one state (``stamp``) of the directory."""
     groups: dict[str, list[tuple[int, Method]]] = {}
     for path in sorted(Path(method_dir).glob("*.yaml")):
         cfg = OmegaConf.to_container(OmegaConf.load(path))

@@ -33,6 +33,7 @@ velocity in the base frame); MuJoCo's free joint ``qpos = [p, quat (w, x, y, z),
 from __future__ import annotations
 
 import ctypes.util
+import hashlib
 import logging
 import os
 import sys
@@ -303,12 +304,28 @@ def _compile(xml: str):
     return mujoco.MjModel.from_xml_string(xml)
 
 
+_MODELS: dict[tuple, MjRobot] = {}
+
+
 def model_for_spec(spec, **kwargs) -> MjRobot:
     """`build_model` for a problem: feet from ``spec.contact_frames``; the task's control box, if it has
-    one (``problem.limits: [effort, …]``), as the motors' ``ctrlrange``."""
+    one (``problem.limits: [effort, …]``), as the motors' ``ctrlrange``.
+
+    Kept per process for a robot of the same content and the same options (building the MJCF twin
+    costs ~0.2 s, once per run of a sweep otherwise); the returned model is shared: callers make
+    their own ``MjData`` and do not modify it."""
     if "ctrl_range" not in kwargs:
         kwargs["ctrl_range"] = control_box(spec)
-    return build_model(spec.robot, contact_frames=kwargs.pop("contact_frames", spec.contact_frames), **kwargs)
+    kwargs["contact_frames"] = tuple(kwargs.pop("contact_frames", spec.contact_frames))
+    box = kwargs["ctrl_range"]
+    key = (hashlib.sha256(spec.robot.model.saveToString().encode()).hexdigest(), tuple(spec.robot.actuated),
+           None if box is None else tuple(np.concatenate([np.ravel(b) for b in box]).tolist()),
+           tuple(sorted((k, repr(v)) for k, v in kwargs.items() if k != "ctrl_range")))
+    if key not in _MODELS:
+        if len(_MODELS) >= 8:
+            _MODELS.pop(next(iter(_MODELS)))
+        _MODELS[key] = build_model(spec.robot, **kwargs)
+    return _MODELS[key]
 
 
 def control_box(spec) -> tuple[np.ndarray, np.ndarray] | None:
