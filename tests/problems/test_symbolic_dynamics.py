@@ -259,3 +259,25 @@ def test_unsupported_joint() -> None:
     model.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "ball")
     with pytest.raises(ValueError, match="JointModelSpherical"):
         SymbolicDynamics(model)
+
+
+def test_traced_algorithms_are_shared_per_model_content_and_agree_with_pinocchio():
+    """`Robot.sym` is one `SymbolicDynamics` per model content per process: two robots of the same URDF share
+    it (each algorithm traced once), a model with other dynamics gets its own; numeric arguments go through
+    the traced function too and give Pinocchio's values."""
+    from problems.robot import Robot
+
+    a, b = Robot("ur5"), Robot("ur5")
+    assert a.sym is b.sym
+    other = Robot("ur5")
+    other.model.gravity.linear = np.array([0.0, 0.0, -1.62])
+    assert other.sym is not a.sym
+    q = np.linspace(-1.0, 1.0, a.nq)
+    for robot in (a, other):
+        g = np.array(ca.DM(ca.evalf(robot.sym.gravity_torque(q)))).ravel()
+        ref = pin.computeGeneralizedGravity(robot.model, robot.model.createData(), q)
+        assert_close(g, ref, what="gravity torque through the traced RNEA")
+    a.sym.aba(q, np.zeros(a.nv), np.zeros(a.nv))
+    n = len(a.sym._traced)
+    b.sym.aba(q, np.ones(a.nv), np.ones(a.nv))
+    assert len(b.sym._traced) == n  # the second use reuses the first trace

@@ -188,3 +188,16 @@ def test_filmstrip_offscreen_renderer_or_fallback(ur5_plan, tmp_path):
     out = tmp_path / "strip.png"
     used = filmstrip(spec, xs, dt, out, n_frames=2, renderer="auto")
     assert used in ("mujoco", "matplotlib") and out.stat().st_size > 10_000
+
+
+def test_the_twin_is_reused_for_the_same_robot_and_options():
+    """`model_for_spec` builds the MuJoCo model once per robot content and options (a sweep replays many runs)."""
+    from problems import ur5_waypoints
+
+    spec, again = ur5_waypoints.build(seed=0), ur5_waypoints.build(seed=1)
+    first = model_for_spec(spec, timestep=0.001)
+    assert model_for_spec(again, timestep=0.001) is first
+    assert model_for_spec(spec, timestep=0.002) is not first
+    limited = ur5_waypoints.build(seed=0, limits=["effort"])
+    boxed = model_for_spec(limited, timestep=0.001)
+    assert boxed is not first and boxed.model.nu == limited.robot.nu and first.model.nu == 0

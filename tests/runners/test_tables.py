@@ -258,3 +258,19 @@ def test_a_method_yaml_with_a_table_row_is_a_table_row(tmp_path):
     assert list(groups) == ["peer"]
     assert [(m.name, m.label, m.solver, m.integrator) for m in groups["peer"]] == [
         ("other_euler", "Other", "other", "euler"), ("mine_rk4", "Mine", "mine", "rk4")]
+
+
+def test_the_method_registry_is_read_again_when_a_yaml_changes(tmp_path):
+    """`load_methods` keeps its parse per directory state: a new, edited or removed YAML is seen at once."""
+    from conftest import write_method_yaml
+
+    write_method_yaml(tmp_path, "a_euler", "a", "euler", "A", "peer", 1)
+    assert [m.name for m in tables.load_methods(tmp_path)["peer"]] == ["a_euler"]
+    write_method_yaml(tmp_path, "b_rk4", "b", "rk4", "B", "peer", 0)
+    assert [m.name for m in tables.load_methods(tmp_path)["peer"]] == ["b_rk4", "a_euler"]
+    write_method_yaml(tmp_path, "b_rk4", "b", "rk4", "B, renamed", "paper", 0)
+    groups = tables.load_methods(tmp_path)
+    assert [m.label for m in groups["paper"]] == ["B, renamed"] and [m.name for m in groups["peer"]] == ["a_euler"]
+    groups["peer"] = ()  # a caller's copy: the cached parse is not changed
+    (tmp_path / "b_rk4.yaml").unlink()
+    assert list(tables.load_methods(tmp_path)) == ["peer"]
