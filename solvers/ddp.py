@@ -108,7 +108,7 @@ class DDPOptions(SolverOptions):
     verbose: bool = False
     print_every: int = 1
     penalty_weight: float = 600.0  #: the plug-in's transcription: w_g of the penalty w_g‖r‖² (eq. 32)
-    compile: bool = False  #: the plug-in's transcription: C code generation of the stage functions
+    compile: bool = True  #: the plug-in's transcription: C code generation of the stage functions
     cache_dir: str | None = None  #: where the compiled libraries go (None: the default cache)
 
     def validate(self) -> None:

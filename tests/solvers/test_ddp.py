@@ -270,7 +270,7 @@ def test_variational_solve_closes_the_dynamics():
 
 def test_newton_failures_reject_steps_and_are_reported():
     spec = spec_of(0)
-    solver = ddp.DDP(newton_max_iter=0, newton_tol=1e-300, max_iter=30)
+    solver = ddp.DDP(newton_max_iter=0, newton_tol=1e-300, max_iter=30, compile=False)
     r = solver.solve_problem(spec, INTEGRATORS["variational"], 0.1)
     assert r.status == "diverged" and "regularization reached" in r.message
     assert "Newton rollout failed in" in r.message
@@ -281,7 +281,7 @@ def test_newton_failures_reject_steps_and_are_reported():
 # -- plug-in --------------------------------------------------------------------------------------------
 def test_plugin_layout_and_trace():
     spec = spec_of(1)
-    r = ddp.DDP().solve_problem(spec, INTEGRATORS["euler"], 0.1)
+    r = ddp.DDP(compile=False).solve_problem(spec, INTEGRATORS["euler"], 0.1)
     ocp = transcribe(spec, INTEGRATORS["euler"], 0.1)
     assert r.status == "converged" and r.solver == "ddp" and r.iterations == len(r.trace) > 0
     assert r.xs.shape == (ocp.N + 1, ocp.space.nx) and r.us.shape == (ocp.N, ocp.nu)
