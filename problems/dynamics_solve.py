@@ -142,8 +142,8 @@ class StageNewton:
         F0 = ca.substitute(F, dy, ca.DM.zeros(sp.ndx))
         # compiled with the OCP, evaluated on bound NumPy memory: a shooting solver calls it per stage,
         # Newton step and trial, where converting arrays to and from DM cost more than the evaluation
-        fj = BufferedFunction(ocp.maybe_compiled(ca.Function("stage_F_and_Fy", [x, u, p, y], [ca.densify(F0), ca.densify(Jy)])), None,
-                              persistent=True)
+        FJ_fn = ca.Function("stage_F_and_Fy", [x, u, p, y], [ca.densify(F0), ca.densify(Jy)])
+        fj = BufferedFunction(ocp.maybe_compiled(FJ_fn), None, persistent=True)
 
         def FJ(*args):
             r, JyT = fj.call_all(*args)  # (1, nd) and F_yᵀ (ndx, nd): outputs come back transposed
