@@ -1,6 +1,7 @@
 """A robot: Pinocchio numerics plus the CasADi symbolic dynamics of the same model."""
 from __future__ import annotations
 
+import hashlib
 from functools import cached_property, lru_cache
 
 import numpy as np
@@ -10,6 +11,12 @@ from problems.state_space import RobotStateSpace
 
 #: names accepted by `Robot(name)`, i.e. `example_robot_data.load(name)` models used by the suite
 KNOWN_ROBOTS = ("double_pendulum", "ur5", "solo8", "solo12")
+
+
+def model_fingerprint(model: pin.Model) -> str:
+    """sha256 of the serialized model: equal for two models of the same content (joints, placements,
+    inertias, gravity, frames, limits), the key of the per-process caches built from a model."""
+    return hashlib.sha256(model.saveToString().encode()).hexdigest()
 
 
 @lru_cache(maxsize=None)
@@ -48,7 +55,7 @@ class Robot:
         """CasADi symbolic dynamics (built on first use: robots are never loaded at import)."""
         from problems.symbolic_dynamics import shared_symbolic_dynamics
 
-        return shared_symbolic_dynamics(self.model)
+        return shared_symbolic_dynamics(self.model, model_fingerprint(self.model))
 
     def state_space(self, n_extra: int = 0) -> RobotStateSpace:
         return RobotStateSpace(self.sym, n_extra)

@@ -20,7 +20,6 @@ transforms) so that the generated expressions stay compact.
 from __future__ import annotations
 
 import functools
-import hashlib
 import math
 from fractions import Fraction
 from typing import Callable, Sequence, Union
@@ -93,10 +92,10 @@ def _traced_once(*arg_names: str) -> Callable:
 _SHARED: dict[str, "SymbolicDynamics"] = {}
 
 
-def shared_symbolic_dynamics(model: pinocchio.Model) -> "SymbolicDynamics":
-    """The process's `SymbolicDynamics` of a model with this content (serialized model's sha256), so
-    that the traced algorithms are built once per robot per process, not once per run of a sweep."""
-    key = hashlib.sha256(model.saveToString().encode()).hexdigest()
+def shared_symbolic_dynamics(model: pinocchio.Model, key: str) -> "SymbolicDynamics":
+    """The process's `SymbolicDynamics` of the model whose content is ``key``
+    (`problems.robot.model_fingerprint`), so that the traced algorithms are built once per robot per
+    process, not once per run of a sweep."""
     if key not in _SHARED:
         _SHARED[key] = SymbolicDynamics(model.copy())
     return _SHARED[key]

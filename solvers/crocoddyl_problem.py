@@ -34,6 +34,7 @@ suite's convention ``δu = K δx`` and is therefore ``−solver.K`` (`NativeSolv
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Callable
 
 import numpy as np
@@ -211,13 +212,9 @@ def _make_actuation(robot, state):
     return _selection_actuation_class()(state, robot.B)
 
 
-_SELECTION_ACTUATION = None
-
-
+@lru_cache(maxsize=None)
 def _selection_actuation_class():
-    global _SELECTION_ACTUATION
-    if _SELECTION_ACTUATION is not None:
-        return _SELECTION_ACTUATION
+    """The actuation model class (defined on first use: crocoddyl is imported only when a peer runs)."""
     import crocoddyl
 
     class ActuationModelSelection(crocoddyl.ActuationModelAbstract):
@@ -242,19 +239,13 @@ def _selection_actuation_class():
         def torqueTransform(self, data, x, u):
             data.Mtau[...] = self.B_pinv.reshape(data.Mtau.shape)
 
-    _SELECTION_ACTUATION = ActuationModelSelection
     return ActuationModelSelection
 
 
 # -- RK4 with the cost at the node -----------------------------------------------------
-_NODE_COST_RK = None
-
-
+@lru_cache(maxsize=None)
 def _node_cost_rk_class():
     """Action model: dynamics of ``dynamics`` (RK4, no cost), cost of ``cost`` (Euler, at the node)."""
-    global _NODE_COST_RK
-    if _NODE_COST_RK is not None:
-        return _NODE_COST_RK
     import crocoddyl
 
     class NodeCostData(crocoddyl.ActionDataAbstract):
@@ -299,7 +290,6 @@ def _node_cost_rk_class():
             data.Luu[...] = np.reshape(c.Luu, data.Luu.shape)
             data.Lxu[...] = np.reshape(c.Lxu, data.Lxu.shape)
 
-    _NODE_COST_RK = ActionModelNodeCost
     return ActionModelNodeCost
 
 

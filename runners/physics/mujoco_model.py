@@ -33,7 +33,6 @@ velocity in the base frame); MuJoCo's free joint ``qpos = [p, quat (w, x, y, z),
 from __future__ import annotations
 
 import ctypes.util
-import hashlib
 import logging
 import os
 import sys
@@ -314,11 +313,13 @@ def model_for_spec(spec, **kwargs) -> MjRobot:
     Kept per process for a robot of the same content and the same options (building the MJCF twin
     costs ~0.2 s, once per run of a sweep otherwise); the returned model is shared: callers make
     their own ``MjData`` and do not modify it."""
+    from problems.robot import model_fingerprint
+
     if "ctrl_range" not in kwargs:
         kwargs["ctrl_range"] = control_box(spec)
     kwargs["contact_frames"] = tuple(kwargs.pop("contact_frames", spec.contact_frames))
     box = kwargs["ctrl_range"]
-    key = (hashlib.sha256(spec.robot.model.saveToString().encode()).hexdigest(), tuple(spec.robot.actuated),
+    key = (model_fingerprint(spec.robot.model), tuple(spec.robot.actuated),
            None if box is None else tuple(np.concatenate([np.ravel(b) for b in box]).tolist()),
            tuple(sorted((k, repr(v)) for k, v in kwargs.items() if k != "ctrl_range")))
     if key not in _MODELS:
