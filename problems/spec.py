@@ -29,6 +29,9 @@ class ProblemSpec:
     #: integrator names the task is meaningful with (None = any), e.g. contact tasks need the
     #: constrained variational integrator; checked by `check_integrator` before any solve
     integrators: tuple[str, ...] | None = None
+    #: the shared initial guess: None holds the initial state at gravity compensation; a
+    #: `problems.joint_path_guess.JointPath` follows that path with inverse-dynamics controls
+    guess_path: Any = None
 
     def check_integrator(self, integrator) -> None:
         if self.integrators is not None and integrator.name not in self.integrators:
@@ -203,7 +206,10 @@ def box_distance(term: Term, r):
 
 def initial_guess(spec: ProblemSpec, ocp: OCP) -> tuple[np.ndarray, np.ndarray]:
     """The one guess policy every solver gets: the initial state held over the horizon
-    and the gravity-compensating control at ``q0`` (least squares through ``B``)."""
+    and the gravity-compensating control at ``q0`` (least squares through ``B``), or the task's
+    joint path (``spec.guess_path``) with inverse-dynamics controls."""
+    if spec.guess_path is not None:
+        return spec.guess_path.guess(spec.robot, ocp)
     xs = np.tile(ocp.x0, (ocp.N + 1, 1))
     us = np.tile(spec.robot.gravity_compensation(spec.q0), (ocp.N, 1))
     return xs, us

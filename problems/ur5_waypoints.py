@@ -9,11 +9,15 @@ from collections.abc import Sequence
 import numpy as np
 
 from problems import validation as check
+from problems.inverse_kinematics import frame_position_ik
+from problems.joint_path_guess import JointPath
 from problems.robot import Robot
 from problems.spec import ProblemSpec
 from problems.terms import (ControlEffort, FramePosition, FrameVelocity, GravityCompensatedEffort, JointPosition,
                             JointVelocity)
 
+#: the shared initial guesses (``problem.initial_guess``)
+GUESSES = ("rest", "waypoint_ik")
 #: the limits a task can switch on (``problem.limits``): hard boxes on every running stage
 LIMITS = ("effort", "velocity", "position")
 
@@ -41,13 +45,15 @@ def build(seed: int = 0, T: float = 1.0, waypoint_times: Sequence[float] = (0.3,
           velocity_weight: float = 0.1, terminal_rest: str = "joint_velocity", effort: str = "gravity_compensated",
           tolerance: float = 1e-6, limits: Sequence[str] = (), effort_limit: Sequence[float] | None = None,
           velocity_limit: Sequence[float] | None = None, position_lower: Sequence[float] | None = None,
-          position_upper: Sequence[float] | None = None) -> ProblemSpec:
+          position_upper: Sequence[float] | None = None, initial_guess: str = "rest") -> ProblemSpec:
     """``terminal_rest``: ``joint_velocity`` (v_N = 0) or ``ee_velocity`` (6D end-effector
     twist = 0). Both mean "at rest" away from singularities; see paper/PROTOCOL.md.
     ``effort``: running cost on ``u − g(q)`` (``gravity_compensated``) or on ``u`` (``torque``).
     ``limits``: any of `LIMITS`, hard boxes at every running stage: ``|u| ≤ effort_limit``,
     ``|v| ≤ velocity_limit``, ``position_lower ≤ q ≤ position_upper``; a limit left None is the
-    URDF's (Pinocchio's ``effortLimit``, ``velocityLimit``, ``lower/upperPositionLimit``)."""
+    URDF's (Pinocchio's ``effortLimit``, ``velocityLimit``, ``lower/upperPositionLimit``).
+    ``initial_guess``: ``rest`` (q0 held, gravity compensation) or ``waypoint_ik`` (a clamped cubic
+    spline through an IK configuration of each waypoint, `waypoint_path`)."""
     check.task_common(T, tolerance, control_weight=control_weight, velocity_weight=velocity_weight)
     check.integer("seed", seed)
     waypoint_times = check.increasing_times("problem.waypoint_times", waypoint_times, 2, T)
@@ -55,6 +61,7 @@ def build(seed: int = 0, T: float = 1.0, waypoint_times: Sequence[float] = (0.3,
     check.real("problem.min_height", min_height)
     check.choice("problem.terminal_rest", terminal_rest, ("joint_velocity", "ee_velocity"))
     check.choice("problem.effort", effort, ("gravity_compensated", "torque"))
+    check.choice("problem.initial_guess", initial_guess, GUESSES)
     robot = Robot("ur5")
     q0 = check.vector("problem.q0", q0, robot.nq, f"robot ur5: nq = {robot.nq}")
     if not isinstance(ee_frame, str) or not robot.model.existFrame(ee_frame):
@@ -80,8 +87,22 @@ def build(seed: int = 0, T: float = 1.0, waypoint_times: Sequence[float] = (0.3,
         rest[terminal_rest](),
         *limit_terms,
     ]
+    path = None if initial_guess == "rest" else waypoint_path(robot, ee_frame, q0, pts, (*waypoint_times, T))
     return ProblemSpec(name="ur5_waypoints", robot=robot, T=T, q0=q0, v0=np.zeros(robot.nv), terms=terms,
-                       tolerance=tolerance, info={"waypoints": pts.tolist(), "seed": seed})
+                       tolerance=tolerance, info={"waypoints": pts.tolist(), "seed": seed}, guess_path=path)
+
+
+def waypoint_path(robot: Robot, frame: str, q0: np.ndarray, points: np.ndarray, times: Sequence[float]) -> JointPath:
+    """The joint path of ``initial_guess: waypoint_ik``: from ``q0`` at ``t = 0`` through an IK solution of each
+    waypoint at its time, each found from the previous knot (least-norm steps: the nearest branch)."""
+    knots, q = [tuple(q0)], q0
+    for p in points:
+        q, err = frame_position_ik(robot, frame, p, q)
+        if err > 1e-6:
+            raise ValueError(f"problem.initial_guess=waypoint_ik: no IK solution for waypoint {p.tolist()} "
+                             f"(residual {err:.2e} m)")
+        knots.append(tuple(q))
+    return JointPath(times=(0.0, *map(float, times)), configurations=tuple(knots))
 
 
 def _limit_terms(robot: Robot, limits, effort_limit, velocity_limit, position_lower, position_upper) -> list:

@@ -99,7 +99,10 @@ class Solver(ABC):
         if self.transcription == "native":
             from types import SimpleNamespace
 
-            layout = SimpleNamespace(x0=np.asarray(spec.x0, float), N=horizon_steps(spec.T, dt))
+            # a path guess is tracked through the task's dynamics rows: the native solver gets the same
+            # guess as the others, from a transcription made for it alone
+            layout = (transcribe(spec, integrator, dt) if spec.guess_path is not None
+                      else SimpleNamespace(x0=np.asarray(spec.x0, float), N=horizon_steps(spec.T, dt)))
             return Problem(None, *initial_guess(spec, layout), spec, float(dt), integrator.name)
         kw = dict(self.transcribe_options())
         if self.transcription == "penalty":

@@ -11,3 +11,5 @@ control_weight: 0.01            # weight of the effort cost (x dt)
 velocity_weight: 0.1            # weight of the running joint-velocity cost (x dt)
 terminal_rest: joint_velocity   # "at rest at T": joint_velocity (v_N = 0) or ee_velocity (6D twist = 0)
 tolerance: 1.0e-6               # a hard constraint is met when |r|_inf <= tolerance (defines `success`)
+initial_guess: rest             # shared first guess of every solver: rest (q0 held, gravity compensation) or
+                                # waypoint_ik (cubic spline through an IK configuration of each waypoint)

@@ -2,7 +2,7 @@
 
     python -m runners.reporting.robustness [records_dir] [--out paper/tables/robustness.md]
 
-One row per protocol × solver × integrator × Δt over the UR5 records found: runs,
+One row per protocol × initial guess × solver × integrator × Δt over the UR5 records found: runs,
 solved (the solver converged with every hard constraint and the dynamics met to the
 task tolerance) with a 95 % Wilson interval, median and 90th-percentile iterations of
 the solved runs, median solve time, and the failure modes by status. A record's
@@ -91,16 +91,17 @@ def summarize(recs: list[dict], protocols: dict[str, dict], seeds: range | None 
         proto = protocol_of(cfg["options"]["problem"], protocols)
         if proto is None:
             continue
-        cells[(proto, cfg["solver"], cfg["integrator"], float(cfg["dt"]))].append(rec)
+        guess = cfg["options"]["problem"].get("initial_guess", "rest")  # records older than the key: rest
+        cells[(proto, guess, cfg["solver"], cfg["integrator"], float(cfg["dt"]))].append(rec)
     rows = []
-    for (proto, solver, integ, dt), rs in sorted(cells.items()):
+    for (proto, guess, solver, integ, dt), rs in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1] != "rest", *kv[0][1:])):
         solved = [r for r in rs if r["success"]]
         its = np.array([r["iterations"] for r in solved], float)
         times = np.array([r.get("solve_time_s") or float("nan") for r in solved], float)
         lo, hi = wilson_interval(len(solved), len(rs))
         fails = Counter(r["status"] if not r["success"] and r["status"] != "converged" else "constraints"
                         for r in rs if not r["success"])
-        rows.append(dict(protocol=proto, solver=solver, integrator=integ, dt=dt, n=len(rs), solved=len(solved),
+        rows.append(dict(protocol=proto, guess=guess, solver=solver, integrator=integ, dt=dt, n=len(rs), solved=len(solved),
                          lo=lo, hi=hi, median_iter=float(np.median(its)) if its.size else float("nan"),
                          p90_iter=float(np.percentile(its, 90)) if its.size else float("nan"),
                          median_time=float(np.nanmedian(times)) if its.size else float("nan"),
@@ -109,12 +110,12 @@ def summarize(recs: list[dict], protocols: dict[str, dict], seeds: range | None 
 
 
 def markdown(rows: list[dict]) -> str:
-    head = ("| protocol | solver | integrator | Δt [ms] | solved | 95 % interval | median it. | p90 it. "
-            "| median solve [s] | failures |\n|---|---|---|---|---|---|---|---|---|---|\n")
+    head = ("| protocol | guess | solver | integrator | Δt [ms] | solved | 95 % interval | median it. | p90 it. "
+            "| median solve [s] | failures |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items()) or "—"
-        lines.append(f"| {r['protocol']} | {r['solver']} | {r['integrator']} | {1000 * r['dt']:g} | "
+        lines.append(f"| {r['protocol']} | {r['guess']} | {r['solver']} | {r['integrator']} | {1000 * r['dt']:g} | "
                      f"{r['solved']}/{r['n']} | [{r['lo']:.2f}, {r['hi']:.2f}] | {r['median_iter']:.0f} | "
                      f"{r['p90_iter']:.0f} | {r['median_time']:.3f} | {fails} |")
     return head + "\n".join(lines) + "\n"

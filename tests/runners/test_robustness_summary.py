@@ -47,3 +47,21 @@ def test_summary_counts_failures_as_failures():
     assert (r["protocol"], r["n"], r["solved"]) == ("paper", 4, 2)
     assert r["median_iter"] == 50  # of the solved runs only
     assert r["failures"] == {"constraints": 1, "max_iter": 1}
+
+
+def test_each_initial_guess_is_its_own_cell():
+    protos = protocol_overrides()
+
+    def rec(seed, guess, success):
+        opts = _ur5_options(velocity_weight=0.0, initial_guess=guess)
+        return {"config": {"problem": "ur5_waypoints", "solver": "iddp", "integrator": "euler", "dt": 0.05,
+                           "seed": seed, "options": {"problem": opts}},
+                "status": "converged" if success else "max_iter", "success": success, "iterations": 40,
+                "solve_time_s": 0.1}
+
+    old = rec(2, "rest", False)
+    del old["config"]["options"]["problem"]["initial_guess"]  # a record from before the key: the rest guess
+    rows = summarize([rec(0, "rest", True), rec(1, "waypoint_ik", True), rec(0, "waypoint_ik", True), old], protos)
+    by_guess = {r["guess"]: (r["n"], r["solved"]) for r in rows}
+    assert by_guess == {"rest": (2, 1), "waypoint_ik": (2, 2)}
+    assert [r["guess"] for r in rows] == ["rest", "waypoint_ik"]
