@@ -62,6 +62,7 @@ class IDDPOptions(SolverOptions):
     rollout: str = "linear"  #: "linear" (eq. 13, the paper's) or "nonlinear" (F = 0 solved by Newton along the feedback policy)
     mu_dynamics_factor: float = 1.0  #: penalty of the dynamics rows μ_dyn = factor·μ (1: one μ for all rows, as the paper)
     multiplier_update: str = "newton"  #: inner λ after a step: "newton" (λ + αδλ, eq. 13) or "primal" (λᵏ + μc)
+    dynamics_row_scaling: str = "none"  #: "none" | "jacobian": dynamics rows equilibrated by their ∂F/∂y at the first iterate (`dynamics_row_scale`)
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
     print_every: int = 1
@@ -70,6 +71,8 @@ class IDDPOptions(SolverOptions):
 
     def validate(self) -> None:
         """Option values (names are checked by `options_from_dict`): errors name the config key."""
+        if self.dynamics_row_scaling not in ("none", "jacobian"):
+            raise ValueError(f"solver.dynamics_row_scaling must be 'none' or 'jacobian', got {self.dynamics_row_scaling!r}")
         if self.merit not in ("al", "pdal"):
             raise ValueError(f"solver.merit must be 'al' or 'pdal', got {self.merit!r}")
         if self.backend not in _BACKENDS:
@@ -421,19 +424,23 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             lh, lhT = lam_k + bcl.mu * v.c, lamT_k + bcl.mu * v.cT
         else:
             lh, lhT = lams, lamT
-        if s_dyn != 1.0:  # λ·F'' needs the multipliers of the unscaled rows
+        if np.any(s_dyn != 1.0):  # λ·F'' needs the multipliers of the unscaled rows
             lh = lh.copy()
             lh[:, :nd] *= s_dyn
         t0 = clock.tic()
         d = be.derivatives(xs, us, lh, lhT)
+        if it == 0 and opt.dynamics_row_scaling == "jacobian":
+            s_dyn = s_dyn * dynamics_row_scale(d.Cy[:, :nd])  # fixed for the solve: one problem, one metric
+            s_dyn = float(s_dyn[0]) if np.all(s_dyn == s_dyn[0]) else s_dyn
+            rows.s = s_dyn
         _scale_rows(s_dyn, nd, d.c, d.Cx, d.Cu, d.Cy)
         if boxes is not None:  # the stopping test reads the natural residual (feasibility and complementarity)
             b = d.c[:, sl].copy()
             d.c[:, sl] = boxes.natural(b, lams[:, sl])
         clock.toc("derivatives", t0)
         primal, dual = be.kkt_residuals(d, dx0, lams, lamT)
-        if s_dyn != 1.0:  # the stopping test reads ‖c‖∞ of the task's rows, not of the scaled ones
-            primal = max(float(np.max(np.abs(d.c[:, :nd]))) / s_dyn, _inf(d.c[:, nd:], d.cT, dx0))
+        if np.any(s_dyn != 1.0):  # the stopping test reads ‖c‖∞ of the task's rows, not of the scaled ones
+            primal = max(float(np.max(np.abs(d.c[:, :nd] / s_dyn))), _inf(d.c[:, nd:], d.cT, dx0))
         if not (math.isfinite(primal) and math.isfinite(dual)):
             status, message = "diverged", f"non-finite residuals at iteration {it}"
             break
@@ -524,7 +531,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     final = dict(iter=len(trace), primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho,
                  alpha=float("nan"), merit=float("nan"), cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
     trace.append(final)
-    if s_dyn != 1.0:
+    if np.any(s_dyn != 1.0):
         lams = lams.copy()
         lams[:, :nd] *= s_dyn  # λ of the task rows = s·λ of the scaled rows
     return Result(status=status, xs=xs, us=us, iterations=len(trace) - 1, trace=trace, lams=lams, lamT=lamT,
@@ -585,11 +592,23 @@ class RowMap:
             c[:, sl] = self.boxes.shifted(c[:, sl], self.lam_k, self.mu)
 
 
-def _scale_rows(s: float, nd: int, *arrays: np.ndarray) -> None:
-    """Multiply the dynamics rows ``[:, :nd]`` of per-stage constraint arrays by ``s`` (in place)."""
-    if s != 1.0:
+def _scale_rows(s, nd: int, *arrays: np.ndarray) -> None:
+    """Multiply the dynamics rows ``[:, :nd]`` of per-stage constraint arrays by ``s`` (in place): a number,
+    or one factor per row (``(nd,)``)."""
+    if np.any(s != 1.0):
         for a in arrays:
-            a[:, :nd] *= s
+            a[:, :nd] *= s if np.ndim(s) == 0 or a.ndim == 2 else np.asarray(s)[:, None]
+
+
+def dynamics_row_scale(Cy: np.ndarray) -> np.ndarray:
+    """Per-row factors ``max_i n_i / n_i`` with ``n_i = max_{t,j} |∂F_i/∂y_j|`` over the stages (``Cy``:
+    ``(N, nd, ndx)``): every dynamics row scaled to the largest row's Jacobian norm in the next state ``y``,
+    the unknown Newton solves each row for (``δy = −F_y⁻¹F``). The variational integrator's DEL rows are
+    momenta (``∂/∂q⁺ ≈ M/Δt``: 1.7–430× the kinematic rows' on the UR5 at 10 ms); Euler's rows are
+    all 1 (same iterates as no scaling). A zero row keeps factor 1."""
+    n = np.abs(Cy).max(axis=(0, 2))
+    n = np.where(n > 0, n, n.max() if n.max() > 0 else 1.0)
+    return n.max() / n
 
 
 class NonlinearRollout:

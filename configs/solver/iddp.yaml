@@ -16,3 +16,4 @@ backend: numba        # numba (compiled kernels + fused CasADi calls) | numpy (t
 rollout: linear       # linear (eq. 13, the paper's) | nonlinear (feasible: F = 0 solved along the policy; solver=iddp_feasible)
 multiplier_update: newton   # newton (lambda + alpha dlambda, eq. 13) | primal (path rows: lambda^k + mu c)
 mu_dynamics_factor: 1.0     # the dynamics rows' penalty is mu_dynamics_factor x mu (1: one mu for all rows, the paper)
+dynamics_row_scaling: none  # none | jacobian (each dynamics row scaled to the largest row's |dF/dy| at the first iterate)
