@@ -307,6 +307,23 @@ def run_name(problem: str, integrator: str, solver: str, dt: float, seed: int, e
     return name
 
 
+def name_overrides(run_name: str) -> dict[str, str]:
+    """The ``[k=v,…]`` part of a `run_name` as a dict (values as written; commas inside ``[…]`` values kept)."""
+    if not run_name.endswith("]") or "[" not in run_name:
+        return {}
+    body = run_name[run_name.index("[") + 1:-1]
+    items, depth, cur = [], 0, ""
+    for ch in body:
+        if ch == "," and depth == 0:
+            items.append(cur)
+            cur = ""
+            continue
+        depth += (ch == "[") - (ch == "]")
+        cur += ch
+    items.append(cur)
+    return dict(kv.partition("=")[::2] for kv in items if kv)
+
+
 def _cpu_model() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

@@ -2,7 +2,8 @@
 
     python -m runners.reporting.robustness [records_dir] [--out paper/tables/robustness.md]
 
-One row per protocol × initial guess × solver × integrator × Δt over the UR5 records found: runs,
+One row per protocol × initial guess × solver × variant × integrator × Δt over the UR5 records found
+(the variant: the run's other overrides, e.g. ``solver.dynamics_row_scaling=jacobian``; ``—`` for none): runs,
 solved (the solver converged with every hard constraint and the dynamics met to the
 task tolerance) with a 95 % Wilson interval, median and 90th-percentile iterations of
 the solved runs, median solve time, and the failure modes by status. A record's
@@ -24,6 +25,8 @@ from omegaconf import OmegaConf
 from runners import records
 
 PROTOCOL_DIR = records.ROOT / "configs" / "protocol"
+#: run-name overrides that are columns of their own, not part of a row's variant
+_CELL_KEYS = ("protocol", "problem.initial_guess")
 DEFAULT_RECORDS = records.ROOT / "results" / "records"
 
 
@@ -92,16 +95,19 @@ def summarize(recs: list[dict], protocols: dict[str, dict], seeds: range | None 
         if proto is None:
             continue
         guess = cfg["options"]["problem"].get("initial_guess", "rest")  # records older than the key: rest
-        cells[(proto, guess, cfg["solver"], cfg["integrator"], float(cfg["dt"]))].append(rec)
+        over = records.name_overrides(rec.get("run_name", ""))
+        variant = ",".join(f"{k}={v}" for k, v in sorted(over.items()) if k not in _CELL_KEYS) or "—"
+        cells[(proto, guess, cfg["solver"], variant, cfg["integrator"], float(cfg["dt"]))].append(rec)
     rows = []
-    for (proto, guess, solver, integ, dt), rs in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1] != "rest", *kv[0][1:])):
+    for (proto, guess, solver, variant, integ, dt), rs in sorted(
+            cells.items(), key=lambda kv: (kv[0][0], kv[0][1] != "rest", kv[0][2], kv[0][3] != "—", *kv[0][3:])):
         solved = [r for r in rs if r["success"]]
         its = np.array([r["iterations"] for r in solved], float)
         times = np.array([r.get("solve_time_s") or float("nan") for r in solved], float)
         lo, hi = wilson_interval(len(solved), len(rs))
         fails = Counter(r["status"] if not r["success"] and r["status"] != "converged" else "constraints"
                         for r in rs if not r["success"])
-        rows.append(dict(protocol=proto, guess=guess, solver=solver, integrator=integ, dt=dt, n=len(rs), solved=len(solved),
+        rows.append(dict(protocol=proto, guess=guess, solver=solver, variant=variant, integrator=integ, dt=dt, n=len(rs), solved=len(solved),
                          lo=lo, hi=hi, median_iter=float(np.median(its)) if its.size else float("nan"),
                          p90_iter=float(np.percentile(its, 90)) if its.size else float("nan"),
                          median_time=float(np.nanmedian(times)) if its.size else float("nan"),
@@ -110,12 +116,12 @@ def summarize(recs: list[dict], protocols: dict[str, dict], seeds: range | None 
 
 
 def markdown(rows: list[dict]) -> str:
-    head = ("| protocol | guess | solver | integrator | Δt [ms] | solved | 95 % interval | median it. | p90 it. "
-            "| median solve [s] | failures |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
+    head = ("| protocol | guess | solver | variant | integrator | Δt [ms] | solved | 95 % interval | median it. | p90 it. "
+            "| median solve [s] | failures |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items()) or "—"
-        lines.append(f"| {r['protocol']} | {r['guess']} | {r['solver']} | {r['integrator']} | {1000 * r['dt']:g} | "
+        lines.append(f"| {r['protocol']} | {r['guess']} | {r['solver']} | {r['variant']} | {r['integrator']} | {1000 * r['dt']:g} | "
                      f"{r['solved']}/{r['n']} | [{r['lo']:.2f}, {r['hi']:.2f}] | {r['median_iter']:.0f} | "
                      f"{r['p90_iter']:.0f} | {r['median_time']:.3f} | {fails} |")
     return head + "\n".join(lines) + "\n"

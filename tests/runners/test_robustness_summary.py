@@ -65,3 +65,28 @@ def test_each_initial_guess_is_its_own_cell():
     by_guess = {r["guess"]: (r["n"], r["solved"]) for r in rows}
     assert by_guess == {"rest": (2, 1), "waypoint_ik": (2, 2)}
     assert [r["guess"] for r in rows] == ["rest", "waypoint_ik"]
+
+
+def test_name_overrides_inverts_run_name():
+    extra = {"protocol": "workspace", "problem.q0": [0.0, 0.5], "solver.mu_init": 100.0}
+    name = records.run_name("ur5_waypoints", "euler", "iddp", 0.05, 3, extra)
+    assert records.name_overrides(name) == {"problem.q0": "[0,0.5]", "protocol": "workspace", "solver.mu_init": "100"}
+    assert records.name_overrides(records.run_name("ur5_waypoints", "euler", "iddp", 0.05, 3)) == {}
+
+
+def test_a_solver_option_override_is_its_own_row():
+    protos = protocol_overrides()
+
+    def rec(seed, extra, success):
+        name = records.run_name("ur5_waypoints", "euler", "iddp", 0.05, seed, {"protocol": "paper", **extra})
+        return {"run_name": name,
+                "config": {"problem": "ur5_waypoints", "solver": "iddp", "integrator": "euler", "dt": 0.05,
+                           "seed": seed, "options": {"problem": _ur5_options(velocity_weight=0.0),
+                                                     "solver": extra}},
+                "status": "converged" if success else "max_iter", "success": success, "iterations": 40,
+                "solve_time_s": 0.1}
+
+    scaled = {"solver.dynamics_row_scaling": "jacobian"}
+    rows = summarize([rec(0, {}, False), rec(0, scaled, True), rec(1, scaled, True)], protos)
+    assert [(r["variant"], r["n"], r["solved"]) for r in rows] == [
+        ("—", 1, 0), ("solver.dynamics_row_scaling=jacobian", 2, 2)]
