@@ -7,6 +7,9 @@
 #                             keep their Newton step
 #   mu_dynamics_factor: 1e4   the dynamics rows are penalised 1e4 x harder in eq. (17), so the step's
 #                             linearised dynamics match the rollout's
+#   dynamics_row_scaling: jacobian   each dynamics row scaled to the largest row's |dF/dy| at the first
+#                             iterate: the variational integrator's momentum rows and kinematic rows are
+#                             1.7-430x apart at 10 ms (Euler: all 1, no change). paper/PROTOCOL.md, fifth round
 # Needs F(x, u, .) = 0 to be solvable for the next state: not Solo-8 (over-determined contact rows).
 defaults:
   - iddp
@@ -14,3 +17,4 @@ defaults:
 rollout: nonlinear
 multiplier_update: primal
 mu_dynamics_factor: 1.0e+4
+dynamics_row_scaling: jacobian
