@@ -19,7 +19,7 @@ class JointPath:
     times: tuple[float, ...]
     configurations: tuple[tuple[float, ...], ...]
 
-    def sample(self, robot: Robot, N: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def sample(self, N: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q, v, a)`` on the grid ``t = k·dt``, ``k = 0..N`` (vector-space joints: ``v = q̇``)."""
         spline = CubicSpline(np.asarray(self.times), np.asarray(self.configurations), bc_type="clamped")
         t = np.arange(N + 1) * dt
@@ -30,7 +30,7 @@ class JointPath:
         if robot.nq != robot.nv:
             raise ValueError(f"a joint-path guess needs vector-space joints (nq = nv); robot {robot.name} "
                              f"has nq = {robot.nq}, nv = {robot.nv}")
-        return tracking_rollout(robot, ocp, *self.sample(robot, ocp.N, ocp.dt))
+        return tracking_rollout(robot, ocp, *self.sample(ocp.N, ocp.dt))
 
 
 def tracking_rollout(robot: Robot, ocp, q_ref: np.ndarray, v_ref: np.ndarray, a_ref: np.ndarray,

@@ -8,6 +8,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from problems.joint_path_guess import JointPath
 from problems.ocp import OCP
 from problems.robot import Robot
 from problems.terms import RUNNING, Term
@@ -29,9 +30,9 @@ class ProblemSpec:
     #: integrator names the task is meaningful with (None = any), e.g. contact tasks need the
     #: constrained variational integrator; checked by `check_integrator` before any solve
     integrators: tuple[str, ...] | None = None
-    #: the shared initial guess: None holds the initial state at gravity compensation; a
-    #: `problems.joint_path_guess.JointPath` follows that path with inverse-dynamics controls
-    guess_path: Any = None
+    #: the shared initial guess: None holds the initial state at gravity compensation; a path is tracked
+    #: through the OCP's dynamics rows (`problems.joint_path_guess.JointPath`)
+    guess_path: JointPath | None = None
 
     def check_integrator(self, integrator) -> None:
         if self.integrators is not None and integrator.name not in self.integrators:

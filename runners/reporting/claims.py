@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import statistics
 import sys
 from collections.abc import Mapping, Sequence
@@ -132,15 +131,11 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, metric: str, require_converged: bo
 
 # -- selecting runs ------------------------------------------------------------------------------------
 
-_EXTRA = re.compile(r"\[(.*)\]$")
-
-
 def protocol_of_name(run_name: str) -> str | None:
     """``regularized`` for a run without overrides, ``P`` for exactly ``[protocol=P]``, else None."""
-    m = _EXTRA.search(run_name)
-    if m is None:
+    items = records.name_overrides(run_name)
+    if not items:
         return "regularized"
-    items = dict(kv.partition("=")[::2] for kv in m.group(1).split(","))
     return items["protocol"] if set(items) == {"protocol"} else None
 
 

@@ -99,15 +99,17 @@ def summarize(recs: list[dict], protocols: dict[str, dict], seeds: range | None 
         variant = ",".join(f"{k}={v}" for k, v in sorted(over.items()) if k not in _CELL_KEYS) or "—"
         cells[(proto, guess, cfg["solver"], variant, cfg["integrator"], float(cfg["dt"]))].append(rec)
     rows = []
+    # within a protocol the default guess and the default options first
     for (proto, guess, solver, variant, integ, dt), rs in sorted(
-            cells.items(), key=lambda kv: (kv[0][0], kv[0][1] != "rest", kv[0][2], kv[0][3] != "—", *kv[0][3:])):
+            cells.items(), key=lambda kv: (kv[0][0], kv[0][1] != "rest", kv[0][2], kv[0][3] != "—", kv[0][3:])):
         solved = [r for r in rs if r["success"]]
         its = np.array([r["iterations"] for r in solved], float)
         times = np.array([r.get("solve_time_s") or float("nan") for r in solved], float)
         lo, hi = wilson_interval(len(solved), len(rs))
         fails = Counter(r["status"] if not r["success"] and r["status"] != "converged" else "constraints"
                         for r in rs if not r["success"])
-        rows.append(dict(protocol=proto, guess=guess, solver=solver, variant=variant, integrator=integ, dt=dt, n=len(rs), solved=len(solved),
+        rows.append(dict(protocol=proto, guess=guess, solver=solver, variant=variant, integrator=integ, dt=dt,
+                         n=len(rs), solved=len(solved),
                          lo=lo, hi=hi, median_iter=float(np.median(its)) if its.size else float("nan"),
                          p90_iter=float(np.percentile(its, 90)) if its.size else float("nan"),
                          median_time=float(np.nanmedian(times)) if its.size else float("nan"),
