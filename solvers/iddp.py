@@ -53,6 +53,9 @@ class IDDPOptions(SolverOptions):
     rho_max: float = 1e6  #: beyond this the solve is declared diverged
     rho_increase: float = 10.0  #: factor on ρ when a stage KKT matrix has the wrong inertia or the line search fails
     rho_decrease: float = 0.1  #: factor on ρ after an accepted step
+    rho_update: str = "always"  #: after an accepted step: "always" ρ ← rho_decrease·ρ (the paper's); "unit_ratio": from r = actual/predicted merit decrease of the full step α = 1
+    rho_ratio_low: float = 0.1  #: rho_update=unit_ratio: ρ ← rho_increase·ρ when r < this (the model overrates the full step)
+    rho_ratio_high: float = 0.5  #: rho_update=unit_ratio: ρ ← rho_decrease·ρ when r > this; unchanged in between
     armijo_c1: float = 1e-4  #: sufficient-decrease constant of the Armijo condition
     ls_beta: float = 0.5  #: backtracking contraction factor
     alpha_min: float = 1e-6  #: smallest step tried before the line search is declared failed
@@ -73,6 +76,8 @@ class IDDPOptions(SolverOptions):
         """Option values (names are checked by `options_from_dict`): errors name the config key."""
         if self.dynamics_row_scaling not in ("none", "jacobian"):
             raise ValueError(f"solver.dynamics_row_scaling must be 'none' or 'jacobian', got {self.dynamics_row_scaling!r}")
+        if self.rho_update not in ("always", "unit_ratio"):
+            raise ValueError(f"solver.rho_update must be 'always' or 'unit_ratio', got {self.rho_update!r}")
         if self.merit not in ("al", "pdal"):
             raise ValueError(f"solver.merit must be 'al' or 'pdal', got {self.merit!r}")
         if self.backend not in _BACKENDS:
@@ -104,6 +109,8 @@ class IDDPOptions(SolverOptions):
         check.real("solver.armijo_c1", self.armijo_c1, gt=0, lt=1)
         check.real("solver.ls_beta", self.ls_beta, gt=0, lt=1)
         check.real("solver.alpha_min", self.alpha_min, gt=0, le=1)
+        check.real("solver.rho_ratio_low", self.rho_ratio_low, gt=0, lt=1)
+        check.real("solver.rho_ratio_high", self.rho_ratio_high, ge=self.rho_ratio_low, lt=1)
 
 
 @dataclass
@@ -496,6 +503,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                     alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             clock.toc("line_search", t0)
             if alpha is not None:
+                used = be if (nonlinear is None or linear_step) else nonlinear
+                unit = (used.unit_merit, slope if used is be else slope_nl)
                 break
             rho *= opt.rho_increase
         if alpha is None:
@@ -527,7 +536,10 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         if opt.verbose and it % opt.print_every == 0:
             print(f"[iddp] it={it:3d} cost={d.total_cost:.6e} prim={primal:.2e} dual={dual:.2e} "
                   f"prox={prox:.2e} mu={bcl.mu:.1e} rho={rho:.1e} alpha={alpha:.3g} omega={bcl.omega:.1e}")
-        rho = max(opt.rho_min, rho * opt.rho_decrease)
+        if opt.rho_update == "unit_ratio":
+            rho = rho_from_ratio(rho, full_step_ratio(v0, *unit), opt)
+        else:
+            rho = max(opt.rho_min, rho * opt.rho_decrease)
     final = dict(iter=len(trace), primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho,
                  alpha=float("nan"), merit=float("nan"), cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
     trace.append(final)
@@ -555,6 +567,29 @@ class _NoClock:
 _NO_CLOCK = _NoClock()
 
 
+def full_step_ratio(v0: float, unit_merit: float, slope: float) -> float:
+    """r = actual / predicted decrease of the merit at the full step α = 1 (``rho_update: unit_ratio``).
+
+    The step minimizes the ρ-regularized quadratic model along its direction, so the model's value at
+    α = 1 is ``v0 + slope/2``: predicted decrease ``−slope/2``. r ≥ 1 when the model is exact (an LQ
+    problem: the regularization only underrates the step), r < 0 when the full step raises the merit.
+    A predicted decrease at the merit's round-off level (near the solution) gives r = 1: no test."""
+    predicted = -0.5 * slope
+    if predicted <= 1e-13 * max(1.0, abs(v0)):
+        return 1.0
+    return (v0 - unit_merit) / predicted  # unit_merit = inf (no trial point at α = 1): r = −inf
+
+
+def rho_from_ratio(rho: float, ratio: float, opt: IDDPOptions) -> float:
+    """ρ after an accepted step under ``rho_update: unit_ratio`` (a trust-region rule on the full step):
+    ×rho_increase when r < rho_ratio_low, ×rho_decrease when r > rho_ratio_high, unchanged in between."""
+    if ratio < opt.rho_ratio_low:
+        return min(opt.rho_max, rho * opt.rho_increase)
+    if ratio > opt.rho_ratio_high:
+        return max(opt.rho_min, rho * opt.rho_decrease)
+    return rho
+
+
 def _armijo(be, trials, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:
     """Backtracking on the merit (eq. 23): the accepted α (its point is ``trials.accepted()``),
     or None when no step in [alpha_min, 1] decreases it enough. ``trials.trial(α)`` gives the
@@ -562,10 +597,13 @@ def _armijo(be, trials, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | Non
     alpha = 1.0
     slack = 1e-13 * max(1.0, abs(v0))  # round-off floor: near the solution the merit is flat
     bound = opt.armijo_c1 * min(slope, 0.0)
+    trials.unit_merit = math.inf
     while alpha >= opt.alpha_min:
         v = trials.trial(alpha)
         if v is not None:
             val = be.merit(v, lam_k, lamT_k, mu, duals, alpha)
+            if alpha == 1.0 and math.isfinite(val):
+                trials.unit_merit = val
             if math.isfinite(val) and val <= v0 + alpha * bound + slack:
                 trials.last_values = v
                 return alpha

@@ -9,6 +9,11 @@ mu_init: 10.0         # AL penalty weight mu_0 (paper convention: L + mu/2 ||c||
 mu_factor: 10.0
 mu_max: 1.0e+8
 rho_init: 1.0e-8      # primal proximal weight (eq. 22)
+rho_update: always    # after an accepted step: always (rho x 0.1, the paper's) | unit_ratio (trust-region rule on the
+                      # full step: r = actual / predicted merit decrease at alpha = 1; rho x 10 if r < rho_ratio_low,
+                      # x 0.1 if r > rho_ratio_high, unchanged in between; solver=iddp_feasible's default)
+rho_ratio_low: 0.1
+rho_ratio_high: 0.5
 exact_hessian: true   # lambda . F'' terms (eq. 9); false = Gauss-Newton
 merit: al             # al (eq. 23) | pdal (primal-dual AL)
 hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)

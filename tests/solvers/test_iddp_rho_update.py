@@ -1,0 +1,60 @@
+"""IDDP's trust-region rule for the proximal weight ρ (`solver.rho_update=unit_ratio`,
+`solvers/iddp.py:full_step_ratio`, `rho_from_ratio`): ρ follows the ratio of the actual to the predicted merit
+decrease of the full step; on a problem whose quadratic model is exact it is the paper's rule."""
+import math
+
+import numpy as np
+import pytest
+
+from problems.lq import lq_ocp, random_lq
+from solvers import iddp
+
+
+def test_ratio_of_an_exact_quadratic_is_at_least_one():
+    # m(α) = v0 + gα + hα²/2 with the step the minimizer of the ρ-regularized model: g = −(h + ρ)
+    v0, h, rho = 3.0, 2.0, 0.5
+    g = -(h + rho)
+    unit = v0 + g + h / 2
+    r = iddp.full_step_ratio(v0, unit, g)
+    assert r == pytest.approx(1 + rho / (h + rho), rel=1e-15)  # (−g − h/2) / (−g/2)
+
+
+def test_ratio_is_negative_when_the_full_step_raises_the_merit_and_minus_inf_without_a_trial():
+    assert iddp.full_step_ratio(1.0, 5.0, -0.1) == pytest.approx(-80.0, rel=1e-15)
+    assert iddp.full_step_ratio(1.0, math.inf, -0.1) == -math.inf
+
+
+def test_round_off_slopes_are_not_tested():
+    assert iddp.full_step_ratio(2.0, 2.0 + 1e-20, -1e-14) == 1.0  # predicted decrease below 1e-13 |v0|
+    assert iddp.full_step_ratio(2.0, 2.0, 1e-16) == 1.0          # a round-off positive slope
+
+
+def test_rho_rule_zones():
+    opt = iddp.IDDPOptions(rho_update="unit_ratio", rho_ratio_low=0.1, rho_ratio_high=0.5, rho_min=1e-9,
+                           rho_max=1e6)
+    assert iddp.rho_from_ratio(1e-3, -5.0, opt) == pytest.approx(1e-2)   # model overrates the step: damp
+    assert iddp.rho_from_ratio(1e-3, 0.3, opt) == 1e-3                   # in between: unchanged
+    assert iddp.rho_from_ratio(1e-3, 0.9, opt) == pytest.approx(1e-4)    # good model: relax
+    assert iddp.rho_from_ratio(1e-9, 0.9, opt) == 1e-9                   # floors
+    assert iddp.rho_from_ratio(1e6, -1.0, opt) == 1e6
+
+
+@pytest.mark.parametrize("variant", [{}, {"rollout": "nonlinear", "multiplier_update": "primal",
+                                          "mu_dynamics_factor": 1e4, "tol_dual": 1e-8}])
+def test_on_lq_problems_the_rule_is_the_papers(variant):
+    """An LQ problem's model is exact, so r ≥ 1 > rho_ratio_high at every step and ρ falls as with
+    `always`: the same iterates, bit for bit. A wrong sign or scale of the prediction would raise ρ."""
+    ocp = lq_ocp(random_lq(seed=1))
+    xs0, us0 = np.tile(ocp.x0, (ocp.N + 1, 1)), np.zeros((ocp.N, ocp.nu))
+    a = iddp.solve(ocp, xs0, us0, {"tol_primal": 1e-11, **variant})
+    b = iddp.solve(ocp, xs0, us0, {"tol_primal": 1e-11, **variant, "rho_update": "unit_ratio"})
+    assert a.status == b.status == "converged"
+    assert [e["rho"] for e in a.trace] == [e["rho"] for e in b.trace]
+    np.testing.assert_array_equal(a.xs, b.xs)
+
+
+@pytest.mark.parametrize("key, value", [("rho_update", "ratio"), ("rho_ratio_low", 0.0),
+                                        ("rho_ratio_high", 1.0)])
+def test_bad_values_are_refused_naming_the_key(key, value):
+    with pytest.raises(ValueError, match=f"solver.{key}"):
+        iddp.IDDPOptions(**{key: value}).validate()
