@@ -10,6 +10,9 @@
 #   dynamics_row_scaling: jacobian   each dynamics row scaled to the largest row's |dF/dy| at the first
 #                             iterate: the variational integrator's momentum rows and kinematic rows are
 #                             1.7-430x apart at 10 ms (Euler: all 1, no change). paper/PROTOCOL.md, fifth round
+#   rho_update: unit_ratio    the proximal weight rho from the full step's actual/predicted merit decrease
+#                             (trust-region rule) instead of x0.1 after every accepted step: the crawls at
+#                             variational/100 ms were full steps raising the merit 10^3x. paper/PROTOCOL.md, sixth round
 # Needs F(x, u, .) = 0 to be solvable for the next state: not Solo-8 (over-determined contact rows).
 defaults:
   - iddp
@@ -18,3 +21,4 @@ rollout: nonlinear
 multiplier_update: primal
 mu_dynamics_factor: 1.0e+4
 dynamics_row_scaling: jacobian
+rho_update: unit_ratio
