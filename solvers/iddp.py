@@ -53,9 +53,9 @@ class IDDPOptions(SolverOptions):
     rho_max: float = 1e6  #: beyond this the solve is declared diverged
     rho_increase: float = 10.0  #: factor on ρ when a stage KKT matrix has the wrong inertia or the line search fails
     rho_decrease: float = 0.1  #: factor on ρ after an accepted step
-    rho_update: str = "always"  #: after an accepted step: "always" ρ ← rho_decrease·ρ (the paper's); "unit_ratio": from r = actual/predicted merit decrease of the full step α = 1
-    rho_ratio_low: float = 0.1  #: rho_update=unit_ratio: ρ ← rho_increase·ρ when r < this (the model overrates the full step)
-    rho_ratio_high: float = 0.5  #: rho_update=unit_ratio: ρ ← rho_decrease·ρ when r > this; unchanged in between
+    rho_update: str = "always"  #: after an accepted step: "always" ρ ← rho_decrease·ρ (the paper's); "unit_ratio": after a shortened step (α < 1), from r = actual/predicted merit decrease of the full step
+    rho_ratio_low: float = 0.1  #: rho_update=unit_ratio: ρ ← rho_increase·ρ after a shortened step with r < this (the model overrated the full step)
+    rho_ratio_high: float = 0.5  #: rho_update=unit_ratio: ρ ← rho_decrease·ρ after a shortened step with r > this; unchanged in between
     armijo_c1: float = 1e-4  #: sufficient-decrease constant of the Armijo condition
     ls_beta: float = 0.5  #: backtracking contraction factor
     alpha_min: float = 1e-6  #: smallest step tried before the line search is declared failed
@@ -537,7 +537,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             print(f"[iddp] it={it:3d} cost={d.total_cost:.6e} prim={primal:.2e} dual={dual:.2e} "
                   f"prox={prox:.2e} mu={bcl.mu:.1e} rho={rho:.1e} alpha={alpha:.3g} omega={bcl.omega:.1e}")
         if opt.rho_update == "unit_ratio":
-            rho = rho_from_ratio(rho, full_step_ratio(v0, *unit), opt)
+            rho = rho_from_ratio(rho, full_step_ratio(v0, *unit), alpha, opt)
         else:
             rho = max(opt.rho_min, rho * opt.rho_decrease)
     final = dict(iter=len(trace), primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho,
@@ -580,12 +580,14 @@ def full_step_ratio(v0: float, unit_merit: float, slope: float) -> float:
     return (v0 - unit_merit) / predicted  # unit_merit = inf (no trial point at α = 1): r = −inf
 
 
-def rho_from_ratio(rho: float, ratio: float, opt: IDDPOptions) -> float:
-    """ρ after an accepted step under ``rho_update: unit_ratio`` (a trust-region rule on the full step):
-    ×rho_increase when r < rho_ratio_low, ×rho_decrease when r > rho_ratio_high, unchanged in between."""
-    if ratio < opt.rho_ratio_low:
+def rho_from_ratio(rho: float, ratio: float, alpha: float, opt: IDDPOptions) -> float:
+    """ρ after a step accepted at ``alpha`` under ``rho_update: unit_ratio``: a full step (α = 1) lowers ρ
+    as the paper's rule does; a shortened one is a trust-region test of the full step: ×rho_increase when
+    r < rho_ratio_low, ×rho_decrease when r > rho_ratio_high, unchanged in between. (Testing full steps too
+    keeps ρ high on the box rows' kinks, where r sits in between for hundreds of full steps: measured.)"""
+    if alpha < 1.0 and ratio < opt.rho_ratio_low:
         return min(opt.rho_max, rho * opt.rho_increase)
-    if ratio > opt.rho_ratio_high:
+    if alpha == 1.0 or ratio > opt.rho_ratio_high:
         return max(opt.rho_min, rho * opt.rho_decrease)
     return rho
 

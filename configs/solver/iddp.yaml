@@ -9,9 +9,9 @@ mu_init: 10.0         # AL penalty weight mu_0 (paper convention: L + mu/2 ||c||
 mu_factor: 10.0
 mu_max: 1.0e+8
 rho_init: 1.0e-8      # primal proximal weight (eq. 22)
-rho_update: always    # after an accepted step: always (rho x 0.1, the paper's) | unit_ratio (trust-region rule on the
-                      # full step: r = actual / predicted merit decrease at alpha = 1; rho x 10 if r < rho_ratio_low,
-                      # x 0.1 if r > rho_ratio_high, unchanged in between; solver=iddp_feasible's default)
+rho_update: always    # after an accepted step: always (rho x 0.1, the paper's) | unit_ratio (x 0.1 after a full step;
+                      # after a shortened one, a trust-region test of the full step: r = actual / predicted merit
+                      # decrease at alpha = 1; rho x 10 if r < rho_ratio_low, x 0.1 if r > rho_ratio_high, else kept)
 rho_ratio_low: 0.1
 rho_ratio_high: 0.5
 exact_hessian: true   # lambda . F'' terms (eq. 9); false = Gauss-Newton

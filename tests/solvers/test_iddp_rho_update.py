@@ -32,18 +32,23 @@ def test_round_off_slopes_are_not_tested():
 def test_rho_rule_zones():
     opt = iddp.IDDPOptions(rho_update="unit_ratio", rho_ratio_low=0.1, rho_ratio_high=0.5, rho_min=1e-9,
                            rho_max=1e6)
-    assert iddp.rho_from_ratio(1e-3, -5.0, opt) == pytest.approx(1e-2)   # model overrates the step: damp
-    assert iddp.rho_from_ratio(1e-3, 0.3, opt) == 1e-3                   # in between: unchanged
-    assert iddp.rho_from_ratio(1e-3, 0.9, opt) == pytest.approx(1e-4)    # good model: relax
-    assert iddp.rho_from_ratio(1e-9, 0.9, opt) == 1e-9                   # floors
-    assert iddp.rho_from_ratio(1e6, -1.0, opt) == 1e6
+    short = 0.25  # a step the line search shortened: the ratio decides
+    assert iddp.rho_from_ratio(1e-3, -5.0, short, opt) == pytest.approx(1e-2)   # model overrated the step: damp
+    assert iddp.rho_from_ratio(1e-3, 0.3, short, opt) == 1e-3                   # in between: unchanged
+    assert iddp.rho_from_ratio(1e-3, 0.9, short, opt) == pytest.approx(1e-4)    # good model: relax
+    assert iddp.rho_from_ratio(1e-9, 0.9, short, opt) == 1e-9                   # floors
+    assert iddp.rho_from_ratio(1e6, -1.0, short, opt) == 1e6
+    # a full step lowers ρ whatever its ratio (the paper's rule)
+    assert iddp.rho_from_ratio(1e-3, 0.3, 1.0, opt) == pytest.approx(1e-4)
+    assert iddp.rho_from_ratio(1e-3, 0.05, 1.0, opt) == pytest.approx(1e-4)
 
 
 @pytest.mark.parametrize("variant", [{}, {"rollout": "nonlinear", "multiplier_update": "primal",
                                           "mu_dynamics_factor": 1e4, "tol_dual": 1e-8}])
 def test_on_lq_problems_the_rule_is_the_papers(variant):
-    """An LQ problem's model is exact, so r ≥ 1 > rho_ratio_high at every step and ρ falls as with
-    `always`: the same iterates, bit for bit. A wrong sign or scale of the prediction would raise ρ."""
+    """An LQ problem's model is exact: every full step passes the Armijo test, and a full step lowers ρ as
+    the paper's rule does, so the option leaves the iterates unchanged, bit for bit (the ratio itself is
+    checked against closed forms above)."""
     ocp = lq_ocp(random_lq(seed=1))
     xs0, us0 = np.tile(ocp.x0, (ocp.N + 1, 1)), np.zeros((ocp.N, ocp.nu))
     a = iddp.solve(ocp, xs0, us0, {"tol_primal": 1e-11, **variant})
