@@ -53,7 +53,7 @@ class IDDPOptions(SolverOptions):
     rho_max: float = 1e6  #: beyond this the solve is declared diverged
     rho_increase: float = 10.0  #: factor on ρ when a stage KKT matrix has the wrong inertia or the line search fails
     rho_decrease: float = 0.1  #: factor on ρ after an accepted step
-    rho_update: str = "always"  #: after an accepted step: "always" ρ ← rho_decrease·ρ (the paper's); "unit_ratio": after a shortened step (α < 1), from r = actual/predicted merit decrease of the full step
+    rho_update: str = "always"  #: after an accepted step: "always" ρ ← rho_decrease·ρ (the paper's); "unit_ratio": after a shortened step (α < 1), from r = actual/predicted merit decrease of the full step (problems without inequality rows; with them, "always")
     rho_ratio_low: float = 0.1  #: rho_update=unit_ratio: ρ ← rho_increase·ρ after a shortened step with r < this (the model overrated the full step)
     rho_ratio_high: float = 0.5  #: rho_update=unit_ratio: ρ ← rho_decrease·ρ after a shortened step with r > this; unchanged in between
     armijo_c1: float = 1e-4  #: sufficient-decrease constant of the Armijo condition
@@ -424,6 +424,10 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     nonlinear = NonlinearRollout(ocp, rows) if opt.rollout == "nonlinear" else None
     be.rows = rows
     linear_step = nonlinear is None  # True on every iteration of the paper's rollout
+    # on box rows the model of eq. (17) is the semismooth one of the current active set: its error at a
+    # step that changes the set is the kink's, which no ρ reduces (measured: ρ then stays high for
+    # hundreds of iterations), so the ratio rule applies to equality-constrained problems only
+    ratio_rule = opt.rho_update == "unit_ratio" and boxes is None
     for it in range(opt.max_iter + 1):
         if opt.hessian_multipliers == "estimate":
             v = ocp.values(xs, us)
@@ -536,7 +540,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         if opt.verbose and it % opt.print_every == 0:
             print(f"[iddp] it={it:3d} cost={d.total_cost:.6e} prim={primal:.2e} dual={dual:.2e} "
                   f"prox={prox:.2e} mu={bcl.mu:.1e} rho={rho:.1e} alpha={alpha:.3g} omega={bcl.omega:.1e}")
-        if opt.rho_update == "unit_ratio":
+        if ratio_rule:
             rho = rho_from_ratio(rho, full_step_ratio(v0, *unit), alpha, opt)
         else:
             rho = max(opt.rho_min, rho * opt.rho_decrease)

@@ -11,7 +11,8 @@ mu_max: 1.0e+8
 rho_init: 1.0e-8      # primal proximal weight (eq. 22)
 rho_update: always    # after an accepted step: always (rho x 0.1, the paper's) | unit_ratio (x 0.1 after a full step;
                       # after a shortened one, a trust-region test of the full step: r = actual / predicted merit
-                      # decrease at alpha = 1; rho x 10 if r < rho_ratio_low, x 0.1 if r > rho_ratio_high, else kept)
+                      # decrease at alpha = 1; rho x 10 if r < rho_ratio_low, x 0.1 if r > rho_ratio_high, else kept;
+                      # on problems with inequality rows (limits) the paper's rule: the box kinks set r, not rho)
 rho_ratio_low: 0.1
 rho_ratio_high: 0.5
 exact_hessian: true   # lambda . F'' terms (eq. 9); false = Gauss-Newton
