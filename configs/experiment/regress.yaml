@@ -9,6 +9,8 @@ regress:
     - [problem=acrobot, method=iddp_variational, dt=0.1, solver.compile=false]
     - [problem=ur5_waypoints, "method=iddp_euler,iddp_variational", "seed=0,1,2", "dt=0.05,0.1", solver.compile=false]
     - [problem=ur5_waypoints, method=croco_euler, "seed=0,1,2", "dt=0.05,0.1"]
+    # the feasible variant (solver=iddp_feasible, its defaults of the sixth round, paper/PROTOCOL.md) on the paper's task
+    - [problem=ur5_waypoints, protocol=paper, "method=iddp_feasible_euler,iddp_feasible_variational", "seed=0,1", dt=0.1, solver.compile=false]
     - [problem=solo8_bowing, method=iddp_variational_constrained, dt=0.02, solver.compile=false]
   tolerances:
     iterations_abs: 2        # iterations may grow by max(iterations_abs, ceil(iterations_rel * baseline))
