@@ -507,8 +507,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                     alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             clock.toc("line_search", t0)
             if alpha is not None:
-                used = be if (nonlinear is None or linear_step) else nonlinear
-                unit = (used.unit_merit, slope if used is be else slope_nl)
+                ratio = (be if linear_step else nonlinear).full_step_ratio  # of the step taken
                 break
             rho *= opt.rho_increase
         if alpha is None:
@@ -541,7 +540,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             print(f"[iddp] it={it:3d} cost={d.total_cost:.6e} prim={primal:.2e} dual={dual:.2e} "
                   f"prox={prox:.2e} mu={bcl.mu:.1e} rho={rho:.1e} alpha={alpha:.3g} omega={bcl.omega:.1e}")
         if ratio_rule:
-            rho = rho_from_ratio(rho, full_step_ratio(v0, *unit), alpha, opt)
+            rho = rho_from_ratio(rho, ratio, alpha, opt)
         else:
             rho = max(opt.rho_min, rho * opt.rho_decrease)
     final = dict(iter=len(trace), primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho,
@@ -603,13 +602,14 @@ def _armijo(be, trials, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | Non
     alpha = 1.0
     slack = 1e-13 * max(1.0, abs(v0))  # round-off floor: near the solution the merit is flat
     bound = opt.armijo_c1 * min(slope, 0.0)
-    trials.unit_merit = math.inf
+    # the full step's actual/predicted decrease, for rho_update=unit_ratio (−inf when α = 1 has no trial point)
+    trials.full_step_ratio = full_step_ratio(v0, math.inf, slope)
     while alpha >= opt.alpha_min:
         v = trials.trial(alpha)
         if v is not None:
             val = be.merit(v, lam_k, lamT_k, mu, duals, alpha)
             if alpha == 1.0 and math.isfinite(val):
-                trials.unit_merit = val
+                trials.full_step_ratio = full_step_ratio(v0, val, slope)
             if math.isfinite(val) and val <= v0 + alpha * bound + slack:
                 trials.last_values = v
                 return alpha

@@ -79,3 +79,20 @@ def test_native_and_transcribed_solvers_get_the_same_guess():
 def test_unknown_guess_is_refused_naming_the_key():
     with pytest.raises(ValueError, match="problem.initial_guess"):
         ur5_waypoints.build(seed=0, initial_guess="spline")
+
+
+def test_an_unsolved_stage_of_the_tracking_rollout_is_reported(monkeypatch):
+    """A stage whose dynamics rows Newton does not solve leaves a gap in the guess: a warning names it."""
+    from problems import dynamics_solve, joint_path_guess
+
+    spec = ur5_waypoints.build(seed=0, initial_guess="waypoint_ik")
+    ocp = transcribe(spec, SemiImplicitEuler(), 0.1)
+    real = dynamics_solve.StageNewton.step
+
+    def failing_at_3(self, t, x, u, y0=None):
+        y, ok, it, res = real(self, t, x, u, y0)
+        return (y, False, it, 1.0) if t == 3 else (y, ok, it, res)
+
+    monkeypatch.setattr(dynamics_solve.StageNewton, "step", failing_at_3)
+    with pytest.warns(RuntimeWarning, match="stage 3"):
+        joint_path_guess.JointPath.guess(spec.guess_path, spec.robot, ocp)
