@@ -26,7 +26,7 @@ from problems.dynamics_solve import policy_rollout
 from problems.fused import fused_derivatives, trial_evaluator
 from problems.ocp import OCP, StageDerivatives
 from solvers.base import Problem, Solver, SolverOptions
-from solvers.box_rows import BoxRows
+from solvers.box_rows import BoxRows, PredictedPieces
 from solvers.bcl import bcl_initial, bcl_update
 from solvers import iddp_kernels as kernels
 from solvers.result import Result
@@ -56,6 +56,8 @@ class IDDPOptions(SolverOptions):
     rho_update: str = "always"  #: after an accepted step: "always" ρ ← rho_decrease·ρ (the paper's); "unit_ratio": after a shortened step (α < 1), from r = actual/predicted merit decrease of the full step (problems without inequality rows; with them, "always")
     rho_ratio_low: float = 0.1  #: rho_update=unit_ratio: ρ ← rho_increase·ρ after a shortened step with r < this (the model overrated the full step)
     rho_ratio_high: float = 0.5  #: rho_update=unit_ratio: ρ ← rho_decrease·ρ after a shortened step with r > this; unchanged in between
+    box_model: str = "predicted"  #: box rows' piece in eq. (17): "current" (the semismooth linearization at the iterate) or "predicted" (re-chosen at the step's predicted point until it repeats; solvers/box_rows.py:PredictedPieces)
+    box_model_passes: int = 5  #: box_model=predicted: at most this many extra backward passes per step
     armijo_c1: float = 1e-4  #: sufficient-decrease constant of the Armijo condition
     ls_beta: float = 0.5  #: backtracking contraction factor
     alpha_min: float = 1e-6  #: smallest step tried before the line search is declared failed
@@ -76,6 +78,9 @@ class IDDPOptions(SolverOptions):
         """Option values (names are checked by `options_from_dict`): errors name the config key."""
         if self.dynamics_row_scaling not in ("none", "jacobian"):
             raise ValueError(f"solver.dynamics_row_scaling must be 'none' or 'jacobian', got {self.dynamics_row_scaling!r}")
+        if self.box_model not in ("current", "predicted"):
+            raise ValueError(f"solver.box_model must be 'current' or 'predicted', got {self.box_model!r}")
+        check.integer("solver.box_model_passes", self.box_model_passes, ge=1)
         if self.rho_update not in ("always", "unit_ratio"):
             raise ValueError(f"solver.rho_update must be 'always' or 'unit_ratio', got {self.rho_update!r}")
         if self.merit not in ("al", "pdal"):
@@ -470,12 +475,17 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 lam_k, lamT_k = lams.copy(), lamT.copy()
         if it == opt.max_iter:
             break
+        pieces = model = None
         if boxes is not None:  # eq. (17) on the active box rows: the semismooth linearization of Π
+            if opt.box_model == "predicted":
+                pieces = PredictedPieces(boxes, d, b, lam_k[:, sl], bcl.mu)  # reads the full Jacobian rows
             d.c[:, sl] = boxes.shifted(b, lam_k[:, sl], bcl.mu)
             off = boxes.inactive(b, lam_k[:, sl], bcl.mu)
             for C in (d.Cx, d.Cu, d.Cy):
                 C[:, sl][off] = 0.0
             rows.center(lam_k[:, sl], bcl.mu)
+            if pieces is not None:
+                model = replace(d, c=d.c.copy(), Cx=d.Cx.copy(), Cu=d.Cu.copy(), Cy=d.Cy.copy())
         v0 = be.merit(d, lam_k, lamT_k, bcl.mu, (lams, lamT, lams, lamT) if pd else None)
         alpha, bp = None, None
         while rho <= opt.rho_max:
@@ -490,6 +500,14 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             clock.toc("linear_rollout", t0)
             duals = (lams, lamT, dlams, dlamT) if pd else None
             slope = be.slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, duals)
+            if pieces is not None:
+                bargs = (lams, lam_k, lamT, lamT_k, bcl.mu, rho)
+                bp_p, step_p = refine_box_pieces(be, pieces, model, bp, (dxs, dus, dlams, dlamT), dx0, opt.box_model_passes, bargs)
+                if bp_p is not bp:
+                    duals_p = (lams, lamT, step_p[2], step_p[3]) if pd else None
+                    slope_p = be.slope(d, step_p[0], step_p[1], lam_k, lamT_k, bcl.mu, duals_p)
+                    if slope_p < 0.0:  # the true merit's slope (δ = 0 pieces); else keep the first step
+                        bp, (dxs, dus, dlams, dlamT), duals, slope = bp_p, step_p, duals_p, slope_p
             t0 = clock.tic()
             if nonlinear is None:
                 be.set_direction(xs, dxs, us, dus)
@@ -568,6 +586,24 @@ class _NoClock:
 
 
 _NO_CLOCK = _NoClock()
+
+
+def refine_box_pieces(be, pieces: PredictedPieces, model: StageDerivatives, bp: BackwardPassResult, step: tuple,
+                      dx0: np.ndarray, passes: int, bargs: tuple):
+    """``box_model: predicted``: the backward pass (eq. 17) and rollout (eq. 13) again on the box pieces of
+    the predicted point, until they repeat or ``passes`` are spent; the last step whose backward pass had
+    the right inertia. ``bargs``: the backward pass's ``(λ, λᵏ, λ_T, λᵏ_T, μ, ρ)``."""
+    pieces.pieces = pieces.pieces0
+    for _ in range(passes):
+        new = pieces.predicted(step[0], step[1])
+        if pieces.same(new):
+            break
+        pieces.write(model, new)
+        bp_new = be.backward(model, *bargs)
+        if bp_new is None:
+            break
+        bp, step = bp_new, be.rollout(bp_new, dx0)
+    return bp, step
 
 
 def full_step_ratio(v0: float, unit_merit: float, slope: float) -> float:

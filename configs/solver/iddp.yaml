@@ -15,6 +15,9 @@ rho_update: always    # after an accepted step: always (rho x 0.1, the paper's) 
                       # on problems with inequality rows (limits) the paper's rule: the box kinks set r, not rho)
 rho_ratio_low: 0.1
 rho_ratio_high: 0.5
+box_model: predicted  # problems with limits: the box rows' piece in eq. (17): predicted (re-chosen at the step's predicted
+                      # point, backward pass again until the pieces repeat) | current (the semismooth linearization at the iterate)
+box_model_passes: 5   # box_model=predicted: at most this many extra backward passes per step
 exact_hessian: true   # lambda . F'' terms (eq. 9); false = Gauss-Newton
 merit: al             # al (eq. 23) | pdal (primal-dual AL)
 hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)

@@ -124,9 +124,10 @@ def limited_solutions():
 
 
 #: instances on which IDDP and IPOPT, from the shared guess, land in the same local minimum at Δt = 0.1
-#: (measured: seeds 0, 4, 5 agree to 1e-8; seeds 1, 3, 6, 7 end in different minima, cost 0.5–22 % apart,
-#: both feasible: the problem is not convex, and the limits table reports those differences)
-SAME_MINIMUM = (0, 4)
+#: (measured with IDDP's defaults, box_model=predicted: seeds 3, 4, 5, 9 agree to 1e-4; seeds 0, 1, 6, 7, 8
+#: end in different minima (seed 0: 1.913 against 1.803), both feasible: the problem is not convex, and the
+#: limits table reports those differences; with box_model=current seeds 0, 4, 5, 9 agreed)
+SAME_MINIMUM = (4, 5)
 
 
 @pytest.mark.parametrize("seed", SAME_MINIMUM)
