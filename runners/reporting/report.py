@@ -255,8 +255,8 @@ def limits_section(df: pd.DataFrame, records_dir: Path) -> list[str]:
     return ["## Limits (not in the paper): plans a real UR5 could execute", "",
             "`protocol=limited` (paper/PROTOCOL.md, \"Limits\"): the paper's effort-only task over 1.5 s with the UR5's "
             "torque, joint-speed and joint-position limits from its URDF as hard boxes at every stage. IDDP treats them "
-            "in its proximal augmented Lagrangian (projection onto the box, eq. 17 on the active rows); IPOPT with "
-            "native bounds; Crocoddyl with the torque box in SolverBoxFDDP and the other limits as penalties (CSQP takes "
+            "in its proximal augmented Lagrangian (projection onto the box; eq. 17 on the rows active at the step's "
+            "predicted point, `box_model: predicted`); IPOPT with native bounds; Crocoddyl with the torque box in SolverBoxFDDP and the other limits as penalties (CSQP takes "
             "them as inequality constraints too, but is not in the sweep: ~245 s a run at Δt = 10 ms).", "", limits_report.markdown(rows).rstrip(), ""]
 
 
