@@ -11,6 +11,8 @@ regress:
     - [problem=ur5_waypoints, method=croco_euler, "seed=0,1,2", "dt=0.05,0.1"]
     # the feasible variant (solver=iddp_feasible, its defaults of the sixth round, paper/PROTOCOL.md) on the paper's task
     - [problem=ur5_waypoints, protocol=paper, "method=iddp_feasible_euler,iddp_feasible_variational", "seed=0,1", dt=0.1, solver.compile=false]
+    # hard boxes (protocol=limited: the UR5's limits, box_model=predicted): both IDDP presets, Euler, 100 ms
+    - [problem=ur5_waypoints, protocol=limited, "method=iddp_paper_euler,iddp_feasible_euler", "seed=0,1", dt=0.1, solver.compile=false]
     - [problem=solo8_bowing, method=iddp_variational_constrained, dt=0.02, solver.compile=false]
   tolerances:
     iterations_abs: 2        # iterations may grow by max(iterations_abs, ceil(iterations_rel * baseline))
