@@ -501,8 +501,10 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             duals = (lams, lamT, dlams, dlamT) if pd else None
             slope = be.slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, duals)
             if pieces is not None:
-                bargs = (lams, lam_k, lamT, lamT_k, bcl.mu, rho)
-                bp_p, step_p = refine_box_pieces(be, pieces, model, bp, (dxs, dus, dlams, dlamT), dx0, opt.box_model_passes, bargs)
+                t0 = clock.tic()  # the extra passes are backward passes (and their rollouts)
+                bp_p, step_p = refine_box_pieces(be, pieces, model, bp, (dxs, dus, dlams, dlamT), dx0,
+                                                 opt.box_model_passes, (lams, lam_k, lamT, lamT_k, bcl.mu, rho))
+                clock.toc("backward_pass", t0)
                 if bp_p is not bp:
                     duals_p = (lams, lamT, step_p[2], step_p[3]) if pd else None
                     slope_p = be.slope(d, step_p[0], step_p[1], lam_k, lamT_k, bcl.mu, duals_p)
