@@ -24,8 +24,12 @@ takes the implicit rows as they are.
 Graph (option ``graph``): ``mx`` (default) calls the OCP's stage functions once per
 stage — fast to set up (UR5, RK4, N = 20: 0.8 s) but CasADi's MX Hessian of the
 Lagrangian evaluates ≈1.7× slower than ``sx``, which inlines every stage into one
-scalar graph whose setup grows with N (same problem: 9.5 s). End to end ``mx`` is
-faster at the suite's sizes; the harness times the whole plug-in call.
+scalar graph whose setup grows with N (same problem: 9.5 s). Measured again with IPOPT
+(UR5 seed 0, paper cost; setup + run): at N = 100 about equal (Euler 9.4 s mx / 9.2 s sx,
+variational 6.9 / 7.5 s; per iteration 130 / 42 and 230 / 36 ms, `nlp_hess_l` and `nlp_jac_g`
+are 90 % of an mx solve), at N = 20 sx is faster (1.7 / 1.4 s, 3.6 / 1.8 s). The iterates
+differ by round-off (Euler, N = 100: 65 / 61 iterations, another local minimum), and the
+reference records are from ``mx``, which stays the default; the harness times ``run()``.
 
 States must live in a vector space (UR5, acrobot: ``nq = nv``); a robot with a
 free-flyer or continuous joints raises (optimizing tangent increments is not
