@@ -27,12 +27,20 @@ class BoxRows:
         self.rows = ocp.inequality_rows
         self.lower, self.upper = np.asarray(ocp.stage_lower, float), np.asarray(ocp.stage_upper, float)
 
+    def inside(self, z: np.ndarray) -> np.ndarray:
+        """Entries of ``z`` in the box (a NaN is in no piece)."""
+        return (z >= self.lower) & (z <= self.upper)
+
+    def outside(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pieces of ``z`` beyond the box: ``(above upper, below lower)``."""
+        return z > self.upper, z < self.lower
+
     def _minus_projection(self, b: np.ndarray, s: np.ndarray) -> np.ndarray:
         """``b − Π(b + s)``, with ``−s`` exactly on the rows where ``b + s`` is inside the box: there the
         difference ``b − (b + s)`` loses ``s`` below the ulp of ``b`` (at μ = 10⁸ a multiplier 1e-8 of an
         inactive row gives s = λᵏ/μ = 1e-16 < ulp(3.1): c̃ = 0, so the step never moves λ, measured)."""
         z = b + s
-        return np.where((z >= self.lower) & (z <= self.upper), -s, b - np.clip(z, self.lower, self.upper))
+        return np.where(self.inside(z), -s, b - np.clip(z, self.lower, self.upper))
 
     def shifted(self, b: np.ndarray, lam_k: np.ndarray, mu: float) -> np.ndarray:
         """``c̃ = b − Π(b + λᵏ/μ)``."""
@@ -44,8 +52,17 @@ class BoxRows:
 
     def inactive(self, b: np.ndarray, lam_k: np.ndarray, mu: float) -> np.ndarray:
         """Rows whose shifted point ``b + λᵏ/μ`` is inside the box (Π's Jacobian is 0 there)."""
-        z = b + lam_k / mu
-        return (z >= self.lower) & (z <= self.upper)
+        return self.inside(b + lam_k / mu)
+
+    def linearize(self, d, b: np.ndarray, lam_k: np.ndarray, mu: float) -> None:
+        """The box rows of the derivatives ``d`` (in place) as eq. (17) takes them: the shifted residual
+        ``c̃`` and the semismooth Jacobian of Π at ``b + λᵏ/μ`` (the active rows' Jacobians, zero rows for
+        the others). ``b``: the box rows' values; ``lam_k``: their proximal centre."""
+        sl = self.rows
+        d.c[:, sl] = self.shifted(b, lam_k, mu)
+        off = self.inactive(b, lam_k, mu)
+        for C in (d.Cx, d.Cu, d.Cy):
+            C[:, sl][off] = 0.0
 
 
 class PredictedPieces:
@@ -70,19 +87,17 @@ class PredictedPieces:
         self.z = b + lam_k / mu
         self.z_in = -lam_k / mu  # b − z on an inside piece, exactly (`BoxRows._minus_projection`)
         self.Bx, self.Bu, self.By = d.Cx[:, sl].copy(), d.Cu[:, sl].copy(), d.Cy[:, sl].copy()
-        self.pieces0 = self.pieces = self._pieces(self.z)
-
-    def _pieces(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return z > self.boxes.upper, z < self.boxes.lower
+        self.pieces0 = boxes.outside(self.z)  # the pieces at δ = 0 (those of `BoxRows.linearize`)
 
     def predicted(self, dxs: np.ndarray, dus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The pieces of ``z + Bδ`` along the linear rollout ``(δx, δu)`` (eq. 13)."""
         dz = (np.einsum("tcx,tx->tc", self.Bx, dxs[:-1]) + np.einsum("tcu,tu->tc", self.Bu, dus)
               + np.einsum("tcx,tx->tc", self.By, dxs[1:]))
-        return self._pieces(self.z + dz)
+        return self.boxes.outside(self.z + dz)
 
-    def same(self, pieces) -> bool:
-        return all(np.array_equal(a, b) for a, b in zip(pieces, self.pieces))
+    @staticmethod
+    def same(p, q) -> bool:
+        return all(np.array_equal(a, b) for a, b in zip(p, q))
 
     def write(self, model, pieces) -> None:
         """The box rows of ``model`` (a copy of the derivatives) for ``pieces``: on an outside piece the
@@ -94,4 +109,3 @@ class PredictedPieces:
         model.Cx[:, sl] = np.where(on, self.Bx, 0.0)
         model.Cu[:, sl] = np.where(on, self.Bu, 0.0)
         model.Cy[:, sl] = np.where(on, self.By, 0.0)
-        self.pieces = pieces

@@ -479,10 +479,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         if boxes is not None:  # eq. (17) on the active box rows: the semismooth linearization of Π
             if opt.box_model == "predicted":
                 pieces = PredictedPieces(boxes, d, b, lam_k[:, sl], bcl.mu)  # reads the full Jacobian rows
-            d.c[:, sl] = boxes.shifted(b, lam_k[:, sl], bcl.mu)
-            off = boxes.inactive(b, lam_k[:, sl], bcl.mu)
-            for C in (d.Cx, d.Cu, d.Cy):
-                C[:, sl][off] = 0.0
+            boxes.linearize(d, b, lam_k[:, sl], bcl.mu)
             rows.center(lam_k[:, sl], bcl.mu)
             if pieces is not None:
                 model = replace(d, c=d.c.copy(), Cx=d.Cx.copy(), Cu=d.Cu.copy(), Cy=d.Cy.copy())
@@ -502,7 +499,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             slope = be.slope(d, dxs, dus, lam_k, lamT_k, bcl.mu, duals)
             if pieces is not None:
                 t0 = clock.tic()  # the extra passes are backward passes (and their rollouts)
-                bp_p, step_p = refine_box_pieces(be, pieces, model, bp, (dxs, dus, dlams, dlamT), dx0,
+                bp_p, step_p, _ = refine_box_pieces(be, pieces, model, bp, (dxs, dus, dlams, dlamT), dx0,
                                                  opt.box_model_passes, (lams, lam_k, lamT, lamT_k, bcl.mu, rho))
                 clock.toc("backward_pass", t0)
                 if bp_p is not bp:
@@ -593,19 +590,20 @@ _NO_CLOCK = _NoClock()
 def refine_box_pieces(be, pieces: PredictedPieces, model: StageDerivatives, bp: BackwardPassResult, step: tuple,
                       dx0: np.ndarray, passes: int, bargs: tuple):
     """``box_model: predicted``: the backward pass (eq. 17) and rollout (eq. 13) again on the box pieces of
-    the predicted point, until they repeat or ``passes`` are spent; the last step whose backward pass had
-    the right inertia. ``bargs``: the backward pass's ``(λ, λᵏ, λ_T, λᵏ_T, μ, ρ)``."""
-    pieces.pieces = pieces.pieces0
+    the predicted point, until they repeat or ``passes`` are spent: the last step whose backward pass had
+    the right inertia, and the pieces it was computed on. ``bargs``: the backward pass's
+    ``(λ, λᵏ, λ_T, λᵏ_T, μ, ρ)``."""
+    used = pieces.pieces0
     for _ in range(passes):
         new = pieces.predicted(step[0], step[1])
-        if pieces.same(new):
+        if pieces.same(new, used):
             break
         pieces.write(model, new)
         bp_new = be.backward(model, *bargs)
         if bp_new is None:
             break
-        bp, step = bp_new, be.rollout(bp_new, dx0)
-    return bp, step
+        bp, step, used = bp_new, be.rollout(bp_new, dx0), new
+    return bp, step, used
 
 
 def full_step_ratio(v0: float, unit_merit: float, slope: float) -> float:

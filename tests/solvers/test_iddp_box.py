@@ -131,17 +131,15 @@ def test_predicted_pieces_give_the_minimizer_of_the_piecewise_model(seed):
     sl = boxes.rows
     b = d.c[:, sl].copy()
     pieces = PredictedPieces(boxes, d, b, lams[:, sl], mu)
-    d.c[:, sl] = boxes.shifted(b, lams[:, sl], mu)
-    for C in (d.Cx, d.Cu, d.Cy):
-        C[:, sl][boxes.inactive(b, lams[:, sl], mu)] = 0.0
+    boxes.linearize(d, b, lams[:, sl], mu)
     model = replace(d, c=d.c.copy(), Cx=d.Cx.copy(), Cu=d.Cu.copy(), Cy=d.Cy.copy())
     bargs = (lams, lams, lamT, lamT, mu, 0.0)
     dx0 = np.zeros(ocp.space.ndx)
     bp = be.backward(d, *bargs)
     first = be.rollout(bp, dx0)
-    bp2, step = iddp.refine_box_pieces(be, pieces, model, bp, first, dx0, 50, bargs)
+    bp2, step, used = iddp.refine_box_pieces(be, pieces, model, bp, first, dx0, 50, bargs)
     assert bp2 is not bp, "the first step crosses no bound: the test would not exercise the pieces"
-    assert pieces.same(pieces.predicted(step[0], step[1]))
+    assert pieces.same(pieces.predicted(step[0], step[1]), used)
 
     rng = np.random.default_rng(seed)
     scale = max(1.0, abs(_model_value(ocp, xs, us, step[0], step[1], mu)))
