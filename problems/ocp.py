@@ -208,6 +208,8 @@ class BatchedDerivatives:
                          hT=ocp.terminal_cost(xT, pT), cTe=ocp.terminal_constraint(xT, pT))
         self._ready: dict[bool, tuple] = {}
         self._compiled: dict[bool, tuple] = {}
+        #: structural sparsity of (C_z, H, C_N, h_xx) before densifying, per Hessian variant (set by `symbolic`)
+        self.patterns: dict[bool, tuple[ca.Sparsity, ...]] = {}
         self.P, self.pT = ocp.stage_params, ocp.terminal_params
 
     def symbolic(self, exact: bool) -> tuple[ca.Function, ca.Function]:
@@ -227,6 +229,7 @@ class BatchedDerivatives:
         outT = ca.vertcat(hT, ca.gradient(hT, dx), cTe, ca.vec(ca.jacobian(cTe, dx).T), ca.vec(HT))
         outT = ca.substitute(outT, dx, ca.DM.zeros(ndx))
         term = ca.Function(f"term_der_{tag}", [S["x"], S["pT"], S["lamT"]], [ca.densify(outT)])
+        self.patterns[exact] = (Jc.sparsity(), Hz.sparsity(), ca.jacobian(cTe, dx).sparsity(), HT.sparsity())
         return stage, term
 
     def one_stage(self, exact: bool) -> tuple[ca.Function, ca.Function]:

@@ -59,6 +59,12 @@ def boolean(key: str, value: Any) -> bool:
     return value
 
 
+def optional_path(key: str, value: Any) -> str | None:
+    if value is not None and not isinstance(value, str):
+        raise ValueError(f"{key} must be a path (string) or null, got {value!r}")
+    return value
+
+
 def choice(key: str, value: Any, choices: Sequence[str]) -> str:
     if value not in choices:
         raise ValueError(f"{key} must be one of {list(choices)}, got {value!r}")

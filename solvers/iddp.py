@@ -98,8 +98,7 @@ class IDDPOptions(SolverOptions):
         check.integer("solver.print_every", self.print_every, ge=1)
         for key in ("exact_hessian", "verbose", "compile"):
             check.boolean(f"solver.{key}", getattr(self, key))
-        if self.cache_dir is not None and not isinstance(self.cache_dir, str):
-            raise ValueError(f"solver.cache_dir must be a path (string) or null, got {self.cache_dir!r}")
+        check.optional_path("solver.cache_dir", self.cache_dir)
         for key in ("tol_primal", "tol_dual", "mu_init", "eta0", "omega0", "rho_init", "rho_min"):
             check.real(f"solver.{key}", getattr(self, key), gt=0)
         check.real("solver.mu_dynamics_factor", self.mu_dynamics_factor, gt=0)

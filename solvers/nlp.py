@@ -21,15 +21,24 @@ integrator) have no ``x_{k+1} − φ(x_k, u_k)`` form; for FATROP the next state
 ``x_{k+1} − w_k = 0`` and ``F(x_k, u_k, w_k) = 0`` becomes a path constraint. IPOPT
 takes the implicit rows as they are.
 
+Derivatives (option ``derivatives``): ``stage`` (IPOPT's default) installs IPOPT's gradient, Jacobian
+and Hessian-of-the-Lagrangian callbacks assembled from the OCP's one-stage derivative functions
+(`solvers.nlp_derivatives`; compiled to C with ``compile: true``, the same cached libraries IDDP uses);
+``casadi`` lets nlpsol differentiate the graph and evaluate the derivatives on CasADi's virtual machine.
+Same IPOPT, same iterates up to round-off; measured (UR5 seed 0, paper cost, N = 100, setup + run):
+Euler 0.3 + 8.3 s → 0.03 + 1.07 s (65 iterations both, 128 → 16.5 ms each), variational 0.3 + 3.9 s →
+0.02 + 0.29 s (22 iterations both); the limited task, N = 150: 9.5 → 2.2 s (40 iterations both).
+FATROP's CasADi interface takes no derivative callbacks: it keeps ``casadi``.
+
 Graph (option ``graph``): ``mx`` (default) calls the OCP's stage functions once per
 stage — fast to set up (UR5, RK4, N = 20: 0.8 s) but CasADi's MX Hessian of the
 Lagrangian evaluates ≈1.7× slower than ``sx``, which inlines every stage into one
-scalar graph whose setup grows with N (same problem: 9.5 s). Measured again with IPOPT
-(UR5 seed 0, paper cost; setup + run): at N = 100 about equal (Euler 9.4 s mx / 9.2 s sx,
-variational 6.9 / 7.5 s; per iteration 130 / 42 and 230 / 36 ms, `nlp_hess_l` and `nlp_jac_g`
+scalar graph whose setup grows with N (same problem: 9.5 s). Measured again with IPOPT and
+``derivatives: casadi`` (UR5 seed 0, paper cost; setup + run): at N = 100 about equal (Euler 9.4 s mx /
+9.2 s sx, variational 6.9 / 7.5 s; per iteration 130 / 42 and 230 / 36 ms, `nlp_hess_l` and `nlp_jac_g`
 are 90 % of an mx solve), at N = 20 sx is faster (1.7 / 1.4 s, 3.6 / 1.8 s). The iterates
-differ by round-off (Euler, N = 100: 65 / 61 iterations, another local minimum), and the
-reference records are from ``mx``, which stays the default; the harness times ``run()``.
+differ by round-off (Euler, N = 100: 65 / 61 iterations, another local minimum); ``mx`` stays the
+default; the harness times ``run()``.
 
 States must live in a vector space (UR5, acrobot: ``nq = nv``); a robot with a
 free-flyer or continuous joints raises (optimizing tangent increments is not
@@ -45,6 +54,7 @@ import numpy as np
 
 from problems import validation as check
 from solvers.base import Problem, Solver, SolverOptions, UnsupportedProblem
+from solvers.nlp_derivatives import StageDerivativeCallbacks
 from solvers.result import Result
 
 
@@ -63,6 +73,10 @@ class NLP:
     stage_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
     # per stage t: (rows of c_t, rows of g, sign); c_t row r ↔ sign · g[row]
     terminal_rows: np.ndarray | None = None  # rows of g holding c_N (same order)
+    y_index: list[np.ndarray] = field(default_factory=list)  # positions of stage t's y (x_{t+1}, or w_t lifted)
+    #: the rows of g that are affine in w (x_0 − x̄_0, lifted gap rows): g[row] = Σ coef · w[col] + const[row]
+    linear_entries: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (rows, cols, coefs)
+    linear_const: np.ndarray | None = None  # (ng,), zero off the affine rows
     lifted: bool = False
     lbg: np.ndarray | None = None  # bounds of g: 0 on equality rows, the OCP's box on its inequality rows
     ubg: np.ndarray | None = None
@@ -105,7 +119,7 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
     U = [Sym.sym(f"u{t}", nu) for t in range(N)]
     Wl = [Sym.sym(f"w{t}", nx) for t in range(N)] if lift else []
     xs_, us_, ys_ = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("y", nx)
-    parts, x_index, u_index, off = [], [], [], 0
+    parts, x_index, u_index, w_index, off = [], [], [], [], 0
     for t in range(N + 1):
         parts.append(X[t])
         x_index.append(np.arange(off, off + nx))
@@ -116,7 +130,10 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
             off += nu
             if lift:
                 parts.append(Wl[t])
+                w_index.append(np.arange(off, off + nx))
                 off += nx
+    y_index = w_index if lift else x_index[1:]
+    lin_rows, lin_cols, lin_coefs, lin_const = [], [], [], {}
     w = ca.vertcat(*parts)
     f = 0
     g, stage_rows, n = [], [], 0
@@ -133,6 +150,8 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
         c_rows, g_rows, signs = [], [], []
         if lift:
             g.append(X[t + 1] - Wl[t])  # gap-closing x_{k+1} − w_k (no OCP row)
+            rows = list(range(n, n + nx))
+            lin_rows += rows * 2; lin_cols += list(x_index[t + 1]) + list(w_index[t]); lin_coefs += [1.0] * nx + [-1.0] * nx
             n += nx
             dyn = c[:nd]
             g.append(dyn)
@@ -144,6 +163,8 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
             n += nd
         if t == 0:
             g.append(X[0] - ca.DM(ocp.x0))
+            lin_rows += list(range(n, n + nx)); lin_cols += list(x_index[0]); lin_coefs += [1.0] * nx
+            lin_const.update(zip(range(n, n + nx), -np.asarray(ocp.x0, float)))
             n += nx
         if active:
             g.append(c[active])
@@ -162,9 +183,18 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
     lbg, ubg = np.zeros(g.numel()), np.zeros(g.numel())
     for row, (lo, up) in box_bounds.items():
         lbg[row], ubg[row] = lo, up
+    const = np.zeros(g.numel())
+    const[list(lin_const)] = list(lin_const.values())
     return NLP(w=w, f=f, g=g, N=N, nx=nx, nu=nu, x_index=x_index, u_index=u_index,
-               stage_rows=stage_rows, terminal_rows=terminal_rows, lifted=lift, lbg=lbg, ubg=ubg)
+               stage_rows=stage_rows, terminal_rows=terminal_rows, y_index=y_index,
+               linear_entries=(np.array(lin_rows, int), np.array(lin_cols, int), np.array(lin_coefs)),
+               linear_const=const, lifted=lift, lbg=lbg, ubg=ubg)
 
+
+#: how each plug-in may get its derivatives: ``casadi`` (nlpsol differentiates the graph, evaluated on
+#: CasADi's virtual machine) or ``stage`` (callbacks assembled from the OCP's one-stage derivative
+#: functions, `solvers.nlp_derivatives`; IPOPT only: FATROP's CasADi interface takes no callbacks)
+DERIVATIVES = {"ipopt": ("casadi", "stage"), "fatrop": ("casadi",)}
 
 #: casadi return_status values that mean "stopped at the iteration limit"
 _MAX_ITER_STATUSES = {"Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "max_iter"}
@@ -180,10 +210,16 @@ class NLPRun:
     """
 
     def __init__(self, ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph: str = "mx",
-                 max_iter: int = 500, tol: float = 1e-8, solver_options: dict | None = None,
-                 casadi_options: dict | None = None, callback=None, name: str | None = None):
+                 derivatives: str = "casadi", max_iter: int = 500, tol: float = 1e-8,
+                 solver_options: dict | None = None, casadi_options: dict | None = None, callback=None,
+                 name: str | None = None):
+        if derivatives not in DERIVATIVES.get(plugin, ("casadi",)):
+            raise ValueError(f"solver.derivatives must be one of {list(DERIVATIVES.get(plugin, ('casadi',)))} "
+                             f"for {plugin}, got {derivatives!r}")
         nlp = build_nlp(ocp, lift=lift, graph=graph)
         opts = {"print_time": False}
+        if derivatives == "stage":  # IPOPT's gradient, Jacobian and Hessian from the OCP's stage functions
+            opts.update(StageDerivativeCallbacks(ocp, nlp).options())
         if plugin == "ipopt":
             inner = {"max_iter": int(max_iter), "tol": float(tol), "print_level": 0, "sb": "yes"}
             inner.update(solver_options or {})
@@ -276,11 +312,17 @@ class NLPOptions(SolverOptions):
     max_iter: int = 500
     tol: float = 1e-8
     graph: str = "mx"  #: mx (one call per stage) | sx (inlined scalar graph)
+    derivatives: str = "casadi"  #: casadi (nlpsol differentiates the graph) | stage (IPOPT: the OCP's stage functions)
+    compile: bool = False  #: C code generation of the OCP's stage functions (cached on disk, as IDDP's)
+    cache_dir: str | None = None  #: where compiled functions are cached (None: IDDP_BENCH_CACHE or ~/.cache/iddp-bench/casadi)
     options: dict = field(default_factory=dict)  #: the plug-in's own options (IPOPT's, FATROP's)
 
     def validate(self) -> None:
         if self.graph not in ("mx", "sx"):
             raise ValueError(f"solver.graph must be 'mx' or 'sx', got {self.graph!r}")
+        check.choice("solver.derivatives", self.derivatives, sorted({d for ds in DERIVATIVES.values() for d in ds}))
+        check.boolean("solver.compile", self.compile)
+        check.optional_path("solver.cache_dir", self.cache_dir)
         check.integer("solver.max_iter", self.max_iter, ge=0)
         check.real("solver.tol", self.tol, gt=0)
         check.mapping("solver.options", self.options)
@@ -295,11 +337,17 @@ class _NLPSolver(Solver):
     lift_implicit: bool = False
     Options = NLPOptions
 
+    def transcribe_options(self) -> dict:
+        return dict(compile=self.opt.compile, cache_dir=self.opt.cache_dir)
+
     def prepare(self, problem: Problem, callback=None) -> None:
         o, ocp = self.opt, problem.ocp
+        if o.derivatives not in DERIVATIVES[self.plugin]:
+            raise ValueError(f"solver.derivatives must be one of {list(DERIVATIVES[self.plugin])} for {self.name}, "
+                             f"got {o.derivatives!r}")
         self._job = NLPRun(ocp, problem.xs0, problem.us0, self.plugin, lift=self.lift_implicit and ocp.explicit_step is None,
-                           graph=o.graph, max_iter=o.max_iter, tol=o.tol, solver_options=o.options, callback=callback,
-                           name=self.name)
+                           graph=o.graph, derivatives=o.derivatives, max_iter=o.max_iter, tol=o.tol,
+                           solver_options=o.options, callback=callback, name=self.name)
 
     def run(self) -> None:
         self._job.run()
@@ -308,9 +356,18 @@ class _NLPSolver(Solver):
         return self._job.result()
 
 
+@dataclass
+class IpoptOptions(NLPOptions):
+    """`configs/solver/ipopt.yaml`: IPOPT's derivatives from the OCP's compiled stage functions by default."""
+
+    derivatives: str = "stage"
+    compile: bool = True
+
+
 class Ipopt(_NLPSolver):
     name = "ipopt"
     plugin = "ipopt"
+    Options = IpoptOptions
 
 
 class Fatrop(_NLPSolver):

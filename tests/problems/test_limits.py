@@ -118,7 +118,7 @@ def limited_solutions():
     for seed in SAME_MINIMUM:
         spec = _spec(seed=seed)
         out[seed] = {name: solver.solve_problem(spec, SemiImplicitEuler(), DT) for name, solver in
-                     (("iddp", IDDP(compile=False)), ("ipopt", Ipopt(tol=1e-10)))}
+                     (("iddp", IDDP(compile=False)), ("ipopt", Ipopt(tol=1e-10, compile=False)))}
         out[seed]["spec"] = spec
     return out
 

@@ -122,7 +122,7 @@ def ur5_solutions():
     spec = SPECS["ur5"]()
     euler = INTEGRATORS["euler"]
     out = {"spec": spec, "ocp": transcribe(spec, euler, DT)}
-    for solver in (IDDP(compile=False), Ipopt(), Fatrop(), CSQP(), CrocoddylFDDP()):
+    for solver in (IDDP(compile=False), Ipopt(compile=False), Fatrop(), CSQP(), CrocoddylFDDP()):
         out[solver.name] = solver.solve_problem(spec, euler, DT)
     return out
 
