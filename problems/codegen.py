@@ -113,9 +113,10 @@ def verify(lib: Path, inputs: dict) -> str | None:
     return None
 
 
-def _compile(c_file: str, out: str, flags: str, cwd: str) -> None:
-    """Run the compiler in ``cwd`` on relative paths (no temporary directory ends up in the binary)."""
-    cmd = [toolchain()["compiler"], "-shared", "-fPIC", flags, "-o", out, c_file, "-lm"]
+def _compile(c_file: str, out: str, flags: str, cwd: str, links: tuple[str, ...] = ()) -> None:
+    """Run the compiler in ``cwd`` on relative paths (no temporary directory ends up in the binary);
+    ``links``: absolute paths of shared libraries the code calls into (recorded as their DT_NEEDED)."""
+    cmd = [toolchain()["compiler"], "-shared", "-fPIC", flags, "-o", out, c_file, *links, "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=cwd)
     if proc.returncode != 0:
         raise RuntimeError(f"compiling {c_file} failed: {proc.stderr[-2000:]}")
@@ -136,40 +137,68 @@ def _write_atomic(path: Path, data: bytes) -> None:
         raise
 
 
-def _build(fn: ca.Function, lib: Path, inputs: dict) -> None:
-    """Generate C, compile, publish the ``.so`` and then its sidecar (each atomically)."""
+def _build(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ...] = ()) -> None:
+    """Generate C for ``fns`` (one library), compile, publish the ``.so`` and then its sidecar (each atomically)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
         src = lib.with_suffix(".c").name
         gen = ca.CodeGenerator(src, {"with_header": False})
-        gen.add(fn)
+        for fn in fns:
+            gen.add(fn)
         gen.generate(tmp + os.sep)
-        _compile(src, lib.name, str(inputs["flags"]), cwd=tmp)
+        _compile(src, lib.name, str(inputs["flags"]), cwd=tmp, links=links)
         out = Path(tmp) / lib.name
         digest = _sha256(out)
         os.replace(out, lib)  # the temporary directory is in the cache directory: same file system
     sidecar = {"inputs": inputs, "sha256": digest, "built": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     _write_atomic(sidecar_path(lib), (json.dumps(sidecar, indent=1, sort_keys=True) + "\n").encode())
-    COMPILE_LOG[fn.name()] = COMPILE_LOG.get(fn.name(), 0.0) + time.perf_counter() - t0
+    name = lib.name.rsplit("_", 1)[0]
+    COMPILE_LOG[name] = COMPILE_LOG.get(name, 0.0) + time.perf_counter() - t0
 
 
-def _load(name: str, lib: Path) -> ca.Function:
-    return ca.external(name, str(lib))
-
-
-def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = DEFAULT_FLAGS) -> ca.Function:
-    """Return ``fn`` as an external compiled function, building it unless a verified library is cached."""
-    cache = Path(cache_dir) if cache_dir else DEFAULT_CACHE
-    cache.mkdir(parents=True, exist_ok=True)
-    inputs = key_inputs(fn, flags)
-    lib = cache / f"{fn.name()}_{_key_of(inputs)}.so"
+def _built(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ...] = ()) -> Path:
+    """``lib``, verified against ``inputs``, built first unless a verified copy is cached."""
     why = verify(lib, inputs)
     if why is not None and why != "no library":
         print(f"[codegen] not loading {lib} ({why}): rebuilding it", file=sys.stderr)
     # a second attempt covers a concurrent publisher caught between its .so and its sidecar
     for _ in range(2):
         if why is None:
-            return _load(fn.name(), lib)
-        _build(fn, lib, inputs)
+            return lib
+        _build(fns, lib, inputs, links)
         why = verify(lib, inputs)
     raise RuntimeError(f"the library {lib} just built does not verify ({why})")
+
+
+def _load(name: str, lib: Path) -> ca.Function:
+    return ca.external(name, str(lib))
+
+
+def _cache(cache_dir: str | Path | None) -> Path:
+    cache = Path(cache_dir) if cache_dir else DEFAULT_CACHE
+    cache.mkdir(parents=True, exist_ok=True)
+    return cache
+
+
+def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = DEFAULT_FLAGS) -> Path:
+    """The verified shared library of ``fn`` (built unless cached); its symbol is ``fn.name()``."""
+    inputs = key_inputs(fn, flags)
+    return _built([fn], _cache(cache_dir) / f"{fn.name()}_{_key_of(inputs)}.so", inputs)
+
+
+def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = DEFAULT_FLAGS) -> ca.Function:
+    """Return ``fn`` as an external compiled function, building it unless a verified library is cached."""
+    return _load(fn.name(), compiled_path(fn, cache_dir, flags))
+
+
+def compiled_library(name: str, fns: list[ca.Function], links: dict[str, Path] | None = None,
+                     cache_dir: str | Path | None = None, flags: str = DEFAULT_FLAGS) -> Path:
+    """One verified shared library holding every function of ``fns`` under its own name (what
+    ``casadi.nlpsol(name, plugin, library)`` loads), built unless cached. ``links``: the compiled
+    libraries (`compiled_path`) the functions call, by function name; their paths and sha256 are
+    part of the key, so a rebuilt dependency rebuilds this library too."""
+    links = {k: Path(v).resolve() for k, v in sorted((links or {}).items())}
+    inputs = {"format": SIDECAR_FORMAT, "name": name, **toolchain(), "flags": flags,
+              "graph_sha256": hashlib.sha256("".join(f.name() + "\0" + f.serialize() for f in fns).encode()).hexdigest(),
+              "links": {k: [str(v), _sha256(v)] for k, v in links.items()}}
+    return _built(fns, _cache(cache_dir) / f"{name}_{_key_of(inputs)}.so", inputs, tuple(str(v) for v in links.values()))

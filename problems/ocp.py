@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from problems.buffered import BufferedFunction
-from problems.codegen import compiled
+from problems import codegen
 from problems.state_space import StateSpace
 
 
@@ -140,7 +140,16 @@ class OCP:
 
     def maybe_compiled(self, fn: ca.Function) -> ca.Function:
         """``fn`` compiled to C (cached on disk) when this OCP is compiled, else ``fn`` itself."""
-        return compiled(fn, self.cache_dir) if self.compile else fn
+        if not self.compile:
+            return fn
+        self.libraries[fn.name()] = path = codegen.compiled_path(fn, self.cache_dir)
+        return codegen._load(fn.name(), path)
+
+    @cached_property
+    def libraries(self) -> dict:
+        """The shared library of every function `maybe_compiled` compiled, by function name (what a
+        library calling into them links against: `problems.codegen.compiled_library`)."""
+        return {}
 
 
 def _symbols(ocp: OCP) -> dict:

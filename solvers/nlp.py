@@ -21,14 +21,18 @@ integrator) have no ``x_{k+1} − φ(x_k, u_k)`` form; for FATROP the next state
 ``x_{k+1} − w_k = 0`` and ``F(x_k, u_k, w_k) = 0`` becomes a path constraint. IPOPT
 takes the implicit rows as they are.
 
-Derivatives (option ``derivatives``): ``stage`` (IPOPT's default) installs IPOPT's gradient, Jacobian
-and Hessian-of-the-Lagrangian callbacks assembled from the OCP's one-stage derivative functions
-(`solvers.nlp_derivatives`; compiled to C with ``compile: true``, the same cached libraries IDDP uses);
-``casadi`` lets nlpsol differentiate the graph and evaluate the derivatives on CasADi's virtual machine.
-Same IPOPT, same iterates up to round-off; measured (UR5 seed 0, paper cost, N = 100, setup + run):
-Euler 0.3 + 8.3 s → 0.03 + 1.07 s (65 iterations both, 128 → 16.5 ms each), variational 0.3 + 3.9 s →
-0.02 + 0.29 s (22 iterations both); the limited task, N = 150: 9.5 → 2.2 s (40 iterations both).
-FATROP's CasADi interface takes no derivative callbacks: it keeps ``casadi``.
+Derivatives (option ``derivatives``, `solvers.nlp_derivatives`): ``stage`` (IPOPT's default) installs
+IPOPT's gradient, Jacobian and Hessian-of-the-Lagrangian callbacks, MX functions of one mapped call of
+the OCP's one-stage derivative function (compiled to C with ``compile: true``: the same cached libraries
+IDDP uses); ``library`` (FATROP's default: its CasADi interface takes no callbacks) compiles every NLP
+function of that kind into one library ``casadi.nlpsol`` loads, with the stage parameters as the NLP's
+parameter so one library (cached, linked against the stage functions' libraries, built in 2–3 s) serves
+every seed of a task structure, horizon and integrator; ``casadi`` lets nlpsol differentiate the graph
+and evaluate the derivatives on CasADi's virtual machine. Same solvers, same iterates up to round-off;
+measured (UR5, N = 100; run time, casadi → stage/library, iterations equal): IPOPT Euler seed 0, paper
+cost 8.3 → 1.07 s (65 iterations, 128 → 16.5 ms each), variational 3.9 → 0.29 s (22), the limited task
+(N = 150) 9.5 → 2.2 s (40); FATROP regularized task Euler seed 0 3.98 → 0.35 s (29), variational
+2.24 → 0.22 s (17).
 
 Graph (option ``graph``): ``mx`` (default) calls the OCP's stage functions once per
 stage — fast to set up (UR5, RK4, N = 20: 0.8 s) but CasADi's MX Hessian of the
@@ -54,7 +58,7 @@ import numpy as np
 
 from problems import validation as check
 from solvers.base import Problem, Solver, SolverOptions, UnsupportedProblem
-from solvers.nlp_derivatives import StageDerivativeCallbacks
+from solvers.nlp_derivatives import NLPFunctions
 from solvers.result import Result
 
 
@@ -77,6 +81,7 @@ class NLP:
     #: the rows of g that are affine in w (x_0 − x̄_0, lifted gap rows): g[row] = Σ coef · w[col] + const[row]
     linear_entries: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (rows, cols, coefs)
     linear_const: np.ndarray | None = None  # (ng,), zero off the affine rows
+    x0_rows: np.ndarray | None = None  # the rows x_0 − x̄_0 of g (in x's order)
     lifted: bool = False
     lbg: np.ndarray | None = None  # bounds of g: 0 on equality rows, the OCP's box on its inequality rows
     ubg: np.ndarray | None = None
@@ -188,13 +193,14 @@ def build_nlp(ocp, lift: bool = False, graph: str = "mx") -> NLP:
     return NLP(w=w, f=f, g=g, N=N, nx=nx, nu=nu, x_index=x_index, u_index=u_index,
                stage_rows=stage_rows, terminal_rows=terminal_rows, y_index=y_index,
                linear_entries=(np.array(lin_rows, int), np.array(lin_cols, int), np.array(lin_coefs)),
-               linear_const=const, lifted=lift, lbg=lbg, ubg=ubg)
+               linear_const=const, x0_rows=np.array(sorted(lin_const), int), lifted=lift, lbg=lbg, ubg=ubg)
 
 
 #: how each plug-in may get its derivatives: ``casadi`` (nlpsol differentiates the graph, evaluated on
-#: CasADi's virtual machine) or ``stage`` (callbacks assembled from the OCP's one-stage derivative
-#: functions, `solvers.nlp_derivatives`; IPOPT only: FATROP's CasADi interface takes no callbacks)
-DERIVATIVES = {"ipopt": ("casadi", "stage"), "fatrop": ("casadi",)}
+#: CasADi's virtual machine), ``stage`` (IPOPT's callbacks assembled from the OCP's one-stage functions,
+#: `solvers.nlp_derivatives`) or ``library`` (every NLP function from those, compiled into one library
+#: nlpsol loads: FATROP's interface takes no callbacks)
+DERIVATIVES = {"ipopt": ("casadi", "stage", "library"), "fatrop": ("casadi", "library")}
 
 #: casadi return_status values that mean "stopped at the iteration limit"
 _MAX_ITER_STATUSES = {"Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "max_iter"}
@@ -212,14 +218,19 @@ class NLPRun:
     def __init__(self, ocp, xs0, us0, plugin: str = "ipopt", *, lift: bool = False, graph: str = "mx",
                  derivatives: str = "casadi", max_iter: int = 500, tol: float = 1e-8,
                  solver_options: dict | None = None, casadi_options: dict | None = None, callback=None,
-                 name: str | None = None):
+                 name: str | None = None, cache_dir: str | None = None):
         if derivatives not in DERIVATIVES.get(plugin, ("casadi",)):
             raise ValueError(f"solver.derivatives must be one of {list(DERIVATIVES.get(plugin, ('casadi',)))} "
                              f"for {plugin}, got {derivatives!r}")
         nlp = build_nlp(ocp, lift=lift, graph=graph)
         opts = {"print_time": False}
+        oracle, self.p = {"x": nlp.w, "f": nlp.f, "g": nlp.g}, np.zeros(0)
         if derivatives == "stage":  # IPOPT's gradient, Jacobian and Hessian from the OCP's stage functions
-            opts.update(StageDerivativeCallbacks(ocp, nlp).options())
+            opts.update(NLPFunctions(ocp, nlp).ipopt_options())
+        elif derivatives == "library":  # every NLP function compiled into one library nlpsol loads
+            fns = NLPFunctions(ocp, nlp, parametric=True)
+            oracle, self.p = str(fns.library(plugin, cache_dir)), fns.parameters()
+            opts["calc_lam_p"] = False  # the library has no parameter derivatives (solvers/nlp_derivatives.py)
         if plugin == "ipopt":
             inner = {"max_iter": int(max_iter), "tol": float(tol), "print_level": 0, "sb": "yes"}
             inner.update(solver_options or {})
@@ -232,7 +243,7 @@ class NLPRun:
         else:
             raise ValueError(f"NLP plug-in must be 'ipopt' or 'fatrop', got {plugin!r}")
         opts.update(casadi_options or {})
-        self.solver = ca.nlpsol(name or plugin, plugin, {"x": nlp.w, "f": nlp.f, "g": nlp.g}, opts)
+        self.solver = ca.nlpsol(name or plugin, plugin, oracle, opts)
         self.nlp, self.ocp, self.plugin, self.name, self.callback = nlp, ocp, plugin, name or plugin, callback
         self.max_iter = int(max_iter)
         self.xs0, self.us0 = np.asarray(xs0, float), np.asarray(us0, float)
@@ -241,7 +252,7 @@ class NLPRun:
 
     def run(self) -> None:
         try:
-            self.sol = self.solver(x0=self.w0, lbg=self.nlp.lbg, ubg=self.nlp.ubg)
+            self.sol = self.solver(x0=self.w0, p=self.p, lbg=self.nlp.lbg, ubg=self.nlp.ubg)
         except RuntimeError as exc:  # a solver failure is a record, not a crash
             self.error = exc
 
@@ -347,7 +358,7 @@ class _NLPSolver(Solver):
                              f"got {o.derivatives!r}")
         self._job = NLPRun(ocp, problem.xs0, problem.us0, self.plugin, lift=self.lift_implicit and ocp.explicit_step is None,
                            graph=o.graph, derivatives=o.derivatives, max_iter=o.max_iter, tol=o.tol,
-                           solver_options=o.options, callback=callback, name=self.name)
+                           solver_options=o.options, callback=callback, name=self.name, cache_dir=o.cache_dir)
 
     def run(self) -> None:
         self._job.run()
@@ -370,7 +381,16 @@ class Ipopt(_NLPSolver):
     Options = IpoptOptions
 
 
+@dataclass
+class FatropOptions(NLPOptions):
+    """`configs/solver/fatrop.yaml`: FATROP's functions from a library compiled from the OCP's stage functions."""
+
+    derivatives: str = "library"
+    compile: bool = True
+
+
 class Fatrop(_NLPSolver):
     name = "fatrop"
     plugin = "fatrop"
     lift_implicit = True
+    Options = FatropOptions

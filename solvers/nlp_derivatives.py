@@ -1,23 +1,36 @@
-"""IPOPT's derivative callbacks assembled from the OCP's one-stage derivative functions.
+"""The NLP's functions and derivatives assembled from the OCP's one-stage functions.
 
 Left to itself, ``casadi.nlpsol`` differentiates the NLP's MX graph (`solvers.nlp.build_nlp`) and
 evaluates ``nlp_grad_f``, ``nlp_jac_g`` and ``nlp_hess_l`` on CasADi's virtual machine: measured at
 N = 100 (UR5), ``nlp_hess_l`` and ``nlp_jac_g`` are 90 % of an IPOPT solve. The OCP already has one
-function per stage that returns exactly the blocks these callbacks are made of — ``ℓ_z``, ``C_z`` and the
+function per stage that returns exactly the blocks these are made of — ``ℓ_z``, ``C_z`` and the
 Hessian of ``ℓ + λᵀc`` over ``z = (x_t, u_t, y_t)`` (`problems.ocp.BatchedDerivatives`, compiled to C
-with the OCP, the same functions IDDP's eq. (9) uses). This module builds the three callbacks as MX
-functions of one mapped call of that stage function plus constant sparse matrices that scatter the
-stage blocks into IPOPT's layouts (the NLP's row signs, inactive rows dropped, overlapping blocks at
-``x_{t+1}`` summed). The sparsity is the structural one of the stage functions, placed stage by stage.
+with the OCP, the same functions IDDP's eq. (9) uses) — and one for the values ``[ℓ; c]``. This module
+builds the NLP's functions as MX functions of one mapped call of those stage functions plus constant
+sparse matrices that scatter the stage blocks into the NLP's layouts (the NLP's row signs, inactive
+rows dropped, overlapping blocks at ``x_{t+1}`` summed). The sparsity is the structural one of the
+stage functions, placed stage by stage.
 
-The objective factor ``σ`` of IPOPT's Lagrangian ``σ f + λ_gᵀ g`` (0 in its restoration phase) is
+Two uses: IPOPT takes ``grad_f``, ``jac_g`` and ``hess_lag`` as options (`NLPFunctions.ipopt_options`);
+FATROP's interface takes no callbacks, so for it every function (``nlp``, ``nlp_f``, ``nlp_g``,
+``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l``, ``nlp_grad``) goes into one compiled library that
+``casadi.nlpsol`` loads (`NLPFunctions.library`). The library is built with the stage parameters, the
+terminal parameters and ``x̄_0`` as the NLP's parameter ``p`` (``parametric=True``), so one library
+serves every instance (seed) of a task structure, horizon and integrator.
+
+The objective factor ``σ`` of the Lagrangian ``σ f + λ_gᵀ g`` (0 in IPOPT's restoration phase) is
 applied through a second call with ``λ = 0``: ``H = H(λ) + (σ − 1) H(0)``, the stage function's
 Hessian being ``ℓ'' + Σ λ_i c_i''``.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
+
+#: the functions ``casadi.nlpsol`` looks up in a library it is given (their names are its API)
+LIBRARY_FUNCTIONS = ("nlp", "nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
 
 
 def _pattern(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
@@ -37,52 +50,75 @@ def _scatter(nrow: int, ncol: int, rows, cols, sources, coefs, n_sources: int):
     return sp, A
 
 
-class StageDerivativeCallbacks:
-    """``grad_f``, ``jac_g`` and ``hess_lag`` for ``casadi.nlpsol('ipopt')`` on ``nlp = build_nlp(ocp)``."""
+class NLPFunctions:
+    """The functions of ``nlp = build_nlp(ocp)`` from the OCP's stage functions (module docstring).
 
-    def __init__(self, ocp, nlp):
+    ``parametric``: the stage parameters, terminal parameters and ``x̄_0`` are the input ``p``
+    (`parameters` gives its value for this OCP) instead of constants."""
+
+    def __init__(self, ocp, nlp, parametric: bool = False):
         sp, N = ocp.space, ocp.N
         if sp.nx != sp.ndx:
-            raise ValueError("stage derivative callbacks need a vector-space state (nx = ndx)")
+            raise ValueError("the NLP's stage functions need a vector-space state (nx = ndx)")
         nx, nu, nc, nT = sp.nx, ocp.nu, ocp.nc, ocp.nT
         nz = 2 * nx + nu
+        self.ocp, self.nlp, self.parametric = ocp, nlp, parametric
         bd = ocp.batched_derivatives
-        stage, term = bd.one_stage(True)
+        stage_der, term_der = bd.one_stage(True)
         Jc_sp, H_sp, JT_sp, HT_sp = bd.patterns[True]
-        w = ca.MX.sym("x", nlp.w.numel())
-        p = ca.MX.sym("p", 0)
+        stage_val, term_val = ocp.batched_values.stage_fn, ocp.batched_values.term_fn
         ng, nw = int(nlp.g.numel()), int(nlp.w.numel())
-        xi = np.concatenate(nlp.x_index)
-        XS = ca.reshape(w[xi.tolist()], nx, N + 1)
+        n_p, n_pT = ocp.stage_params.shape[1], len(ocp.terminal_params)
+        w = ca.MX.sym("x", nw)
+        if parametric:
+            p = ca.MX.sym("p", n_p * N + n_pT + nx)
+            P, pT, xbar0 = ca.reshape(p[:n_p * N], n_p, N), p[n_p * N:n_p * N + n_pT], p[n_p * N + n_pT:]
+        else:
+            p = ca.MX.sym("p", 0)
+            P, pT, xbar0 = ca.DM(ocp.stage_params.T), ca.DM(ocp.terminal_params), ca.DM(ocp.x0)
+        XS = ca.reshape(w[np.concatenate(nlp.x_index).tolist()], nx, N + 1)
         U = ca.reshape(w[np.concatenate(nlp.u_index).tolist()], nu, N)
         Y = ca.reshape(w[np.concatenate(nlp.y_index).tolist()], nx, N)
-        P, pT = ca.DM(ocp.stage_params.T), ca.DM(ocp.terminal_params)
-        mapped = stage.map(N)
+        der_map, val_map = stage_der.map(N), stage_val.map(N)
 
-        def evaluate(LAM, lamT):
-            return mapped(XS[:, :N], U, Y, P, LAM), term(XS[:, N], pT, lamT)
+        def derivatives(LAM, lamT):
+            return der_map(XS[:, :N], U, Y, P, LAM), term_der(XS[:, N], pT, lamT)
 
         # terminal blob [h, h_x, c_N, vec(C_Nᵀ), vec(h_xx)]
         o_hx, o_cN, o_CN = 1, 1 + nx, 1 + nx + nT
         o_HT = o_CN + nT * nx
 
-        # -- λ_c of the OCP from IPOPT's λ_g: λ_c[t, c_row] = sign · λ_g[g_row] (inactive rows: 0)
+        # -- λ_c of the OCP from the NLP's λ_g: λ_c[t, c_row] = sign · λ_g[g_row] (inactive rows: 0)
         lr, lc, lv = [], [], []
         for t, (c_rows, g_rows, signs) in enumerate(nlp.stage_rows):
             lr += list(c_rows + nc * t); lc += list(g_rows); lv += list(signs)
-        S_lam = ca.DM.triplet(lr, lc, lv, nc * N, ng)
-        lam_g = ca.MX.sym("lam_g", ng)
-        LAM = ca.reshape(ca.mtimes(S_lam, lam_g), nc, N)
+        lam_g, sigma = ca.MX.sym("lam_g", ng), ca.MX.sym("lam_f")
+        LAM = ca.reshape(ca.mtimes(ca.DM.triplet(lr, lc, lv, nc * N, ng), lam_g), nc, N)
         lamT = lam_g[nlp.terminal_rows.tolist()]
 
-        # -- grad_f: ℓ_x, ℓ_u per stage, h_x (the λ = 0 call also gives C_z, c and ℓ'' below)
-        outs, outT = evaluate(ca.DM.zeros(nc, N), ca.DM.zeros(nT))
+        # -- f and g from the values [ℓ; c] (stage rows signed, c_N, the affine rows from w and x̄_0)
+        gr, gs, gv = [], [], []
+        for t, (c_rows, rows_g, signs) in enumerate(nlp.stage_rows):
+            gr += rows_g.tolist(); gs += (c_rows + nc * t).tolist(); gv += signs.tolist()
+        gr += nlp.terminal_rows.tolist(); gs += list(range(nc * N, nc * N + nT)); gv += [1.0] * nT
+        S_g = ca.DM.triplet(gr, gs, gv, ng, nc * N + nT)
+        lin_r, lin_c, lin_v = nlp.linear_entries
+        L = ca.DM.triplet(lin_r.tolist(), lin_c.tolist(), lin_v.tolist(), ng, nw)
+        S_x0 = ca.DM.triplet(nlp.x0_rows.tolist(), list(range(nx)), [-1.0] * nx, ng, nx)
+
+        def constraints(c_all, cN):
+            return ca.densify(ca.mtimes(S_g, ca.vertcat(ca.vec(c_all), cN)) + ca.mtimes(L, w) + ca.mtimes(S_x0, xbar0))
+
+        V, VT = val_map(XS[:, :N], U, Y, P), term_val(XS[:, N], pT)
+        f_val, g_val = ca.sum2(V[0, :]) + VT[0], constraints(V[1:, :], VT[1:])
+
+        # -- the λ = 0 derivative call: ℓ_x, ℓ_u, C_z, c and ℓ''
+        outs, outT = derivatives(ca.DM.zeros(nc, N), ca.DM.zeros(nT))
         l, lx, lu, c, Cx, Cu, Cy, H = outs
-        src = ca.vertcat(ca.vec(lx), ca.vec(lu), outT[o_hx:o_hx + nx])
         at = np.concatenate([*nlp.x_index[:N], *nlp.u_index, nlp.x_index[N]])
         grad_sp, A_f = _scatter(nw, 1, at, np.zeros(len(at), int), np.arange(len(at)), np.ones(len(at)), len(at))
-        grad = ca.densify(ca.MX(grad_sp, ca.mtimes(A_f, src)))
-        self.grad_f = ca.Function("nlp_grad_f", [w, p], [ca.sum2(l) + outT[0], grad], ["x", "p"], ["f", "grad_f_x"])
+        grad = ca.densify(ca.MX(grad_sp, ca.mtimes(A_f, ca.vertcat(ca.vec(lx), ca.vec(lu), outT[o_hx:o_hx + nx]))))
+        f_der = ca.sum2(l) + outT[0]
 
         # -- jac_g: the stage rows' C_x, C_u, C_y (signed), C_N, the affine rows' constant entries
         jr, jc_, js, jv = [], [], [], []
@@ -106,43 +142,73 @@ class StageDerivativeCallbacks:
         tr, tc = _pattern(JT_sp)
         jr += nlp.terminal_rows[tr].tolist(); jc_ += nlp.x_index[N][tc].tolist()
         js += (o_CNs + tr * nx + tc).tolist(); jv += [1.0] * len(tr)
-        lin_r, lin_c, lin_v = nlp.linear_entries
         jr += lin_r.tolist(); jc_ += lin_c.tolist(); js += [o_one] * len(lin_r); jv += lin_v.tolist()
         jac_sp, A_j = _scatter(ng, nw, jr, jc_, js, jv, o_one + 1)
-        src = ca.vertcat(ca.vec(Cx), ca.vec(Cu), ca.vec(Cy), outT[o_CN:o_HT], 1)
-        # g: the stage rows (signed) and c_N from the same call, the affine rows from w
-        gr, gs, gv = [], [], []
-        for t, (c_rows, rows_g, signs) in enumerate(nlp.stage_rows):
-            gr += rows_g.tolist(); gs += (c_rows + nc * t).tolist(); gv += signs.tolist()
-        gr += nlp.terminal_rows.tolist(); gs += list(range(nc * N, nc * N + nT)); gv += [1.0] * nT
-        S_g = ca.DM.triplet(gr, gs, gv, ng, nc * N + nT)
-        L = ca.DM.triplet(lin_r.tolist(), lin_c.tolist(), lin_v.tolist(), ng, nw)
-        g = ca.densify(ca.mtimes(S_g, ca.vertcat(ca.vec(c), outT[o_cN:o_CN])) + ca.mtimes(L, w)
-                       + ca.DM(nlp.linear_const))
-        self.jac_g = ca.Function("nlp_jac_g", [w, p], [g, ca.MX(jac_sp, ca.mtimes(A_j, src))],
-                                 ["x", "p"], ["g", "jac_g_x"])
+        jac = ca.MX(jac_sp, ca.mtimes(A_j, ca.vertcat(ca.vec(Cx), ca.vec(Cu), ca.vec(Cy), outT[o_CN:o_HT], 1)))
+        g_der = constraints(c, outT[o_cN:o_CN])
 
-        # -- hess_lag: upper triangle of σ ℓ'' + Σ λ c'' (stage blocks over z, h_xx at x_N)
-        hr, hc, hs = [], [], []
+        # -- the Hessian of σ ℓ + λᵀc: stage blocks over z, h_xx at x_N; upper triangle (IPOPT) or whole (FATROP)
         qr, qc = _pattern(H_sp)
-        keep = qr <= qc  # z's positions in w increase (x_t, u_t, y_t): the block's upper triangle maps to w's
-        qr, qc = qr[keep], qc[keep]
-        for t in range(N):
-            zi = np.concatenate([nlp.x_index[t], nlp.u_index[t], nlp.y_index[t]])
-            hr += zi[qr].tolist(); hc += zi[qc].tolist(); hs += (qr + nz * qc + nz * nz * t).tolist()
         ar, ac = _pattern(HT_sp)
-        keep = ar <= ac
-        ar, ac = ar[keep], ac[keep]
-        hr += nlp.x_index[N][ar].tolist(); hc += nlp.x_index[N][ac].tolist()
-        hs += (nz * nz * N + ar + nx * ac).tolist()
-        hess_sp, A_h = _scatter(nw, nw, hr, hc, hs, np.ones(len(hs)), nz * nz * N + nx * nx)
-        sigma = ca.MX.sym("lam_f")
-        outs_l, outT_l = evaluate(LAM, lamT)
+        outs_l, outT_l = derivatives(LAM, lamT)
         h_src = lambda H_all, blob: ca.vertcat(ca.vec(H_all), blob[o_HT:])  # noqa: E731
-        hess = ca.mtimes(A_h, h_src(outs_l[7], outT_l) + (sigma - 1) * h_src(H, outT))
-        self.hess_lag = ca.Function("nlp_hess_l", [w, p, sigma, lam_g], [ca.MX(hess_sp, hess)],
-                                    ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        src = h_src(outs_l[7], outT_l) + (sigma - 1) * h_src(H, outT)
 
-    def options(self) -> dict:
-        """The ``casadi.nlpsol('ipopt')`` options that install the three callbacks."""
+        def hessian(upper: bool) -> ca.MX:
+            # z's positions in w increase (x_t, u_t, y_t): a block's upper triangle maps to w's
+            kq, ka = (qr <= qc, ar <= ac) if upper else (qr == qr, ar == ar)
+            br, bc, tr_, tc_ = qr[kq], qc[kq], ar[ka], ac[ka]
+            hr, hc, hs = [], [], []
+            for t in range(N):
+                zi = np.concatenate([nlp.x_index[t], nlp.u_index[t], nlp.y_index[t]])
+                hr += zi[br].tolist(); hc += zi[bc].tolist(); hs += (br + nz * bc + nz * nz * t).tolist()
+            hr += nlp.x_index[N][tr_].tolist(); hc += nlp.x_index[N][tc_].tolist()
+            hs += (nz * nz * N + tr_ + nx * tc_).tolist()
+            sp_, A_h = _scatter(nw, nw, hr, hc, hs, np.ones(len(hs)), nz * nz * N + nx * nx)
+            return ca.MX(sp_, ca.mtimes(A_h, src))
+
+        grad_l = sigma * grad + ca.mtimes(jac.T, lam_g)  # ∇_x(σ f + λᵀg)
+        X = ["x", "p"]
+        XL = ["x", "p", "lam_f", "lam_g"]
+        self.nlp_fn = ca.Function("nlp", [w, p], [f_val, g_val], X, ["f", "g"])
+        self.f = ca.Function("nlp_f", [w, p], [f_val], X, ["f"])
+        self.g = ca.Function("nlp_g", [w, p], [g_val], X, ["g"])
+        self.jac_g = ca.Function("nlp_jac_g", [w, p], [g_der, jac], X, ["g", "jac_g_x"])
+        # the signatures nlpsol asks each plug-in for (its API): IPOPT (f, ∇f) and triu(∇²L); FATROP ∇f and (∇L, ∇²L)
+        self.grad_f = ca.Function("nlp_grad_f", [w, p], [f_der, grad], X, ["f", "grad_f_x"])
+        self.hess_lag = ca.Function("nlp_hess_l", [w, p, sigma, lam_g], [hessian(upper=True)], XL,
+                                    ["triu_hess_gamma_x_x"])
+        self._fatrop = (ca.Function("nlp_grad_f", [w, p], [grad], X, ["grad_f_x"]),
+                        ca.Function("nlp_hess_l", [w, p, sigma, lam_g], [grad_l, hessian(upper=False)], XL,
+                                    ["grad_gamma_x", "hess_gamma_x_x"]))
+        # ∇_p is not assembled (the stage functions' parameter derivatives are not compiled): NaN, never a
+        # wrong number; the solvers are run with calc_lam_p off, so nothing reads it
+        self.grad = ca.Function("nlp_grad", [w, p, sigma, lam_g], [f_der, g_der, grad_l, ca.DM.nan(p.numel(), 1)],
+                                XL, ["f", "g", "grad_gamma_x", "grad_gamma_p"])
+
+    def parameters(self) -> np.ndarray:
+        """The value of ``p`` for this OCP (empty unless ``parametric``)."""
+        ocp = self.ocp
+        if not self.parametric:
+            return np.zeros(0)
+        return np.concatenate([ocp.stage_params.ravel(), np.asarray(ocp.terminal_params, float).ravel(),
+                               np.asarray(ocp.x0, float).ravel()])
+
+    def ipopt_options(self) -> dict:
+        """The ``casadi.nlpsol('ipopt')`` options that install the derivative callbacks."""
         return {"grad_f": self.grad_f, "jac_g": self.jac_g, "hess_lag": self.hess_lag}
+
+    def functions(self, plugin: str) -> list[ca.Function]:
+        """Every function ``casadi.nlpsol(plugin)`` looks up in a library (`LIBRARY_FUNCTIONS`, in that order)."""
+        grad_f, hess_lag = self._fatrop if plugin == "fatrop" else (self.grad_f, self.hess_lag)
+        return [self.nlp_fn, self.f, self.g, grad_f, self.jac_g, hess_lag, self.grad]
+
+    def library(self, plugin: str, cache_dir: str | None = None) -> Path:
+        """The functions compiled into one library (cached; calls into the OCP's compiled stage functions)."""
+        from problems.codegen import compiled_library
+
+        ocp = self.ocp
+        if not ocp.compile:
+            raise ValueError("an NLP library calls the OCP's compiled stage functions: set solver.compile=true")
+        links = {k: ocp.libraries[k] for k in ("stage_der_exact", "term_der_exact", "stage_val", "term_val")}
+        return compiled_library(f"nlp_{plugin}", self.functions(plugin), links, cache_dir)

@@ -122,7 +122,9 @@ def ur5_solutions():
     spec = SPECS["ur5"]()
     euler = INTEGRATORS["euler"]
     out = {"spec": spec, "ocp": transcribe(spec, euler, DT)}
-    for solver in (IDDP(compile=False), Ipopt(compile=False), Fatrop(), CSQP(), CrocoddylFDDP()):
+    # uncompiled (no build in the unit tests); the compiled paths: tests/solvers/test_nlp_derivatives.py
+    for solver in (IDDP(compile=False), Ipopt(compile=False), Fatrop(compile=False, derivatives="casadi"), CSQP(),
+                   CrocoddylFDDP()):
         out[solver.name] = solver.solve_problem(spec, euler, DT)
     return out
 

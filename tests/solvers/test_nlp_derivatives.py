@@ -1,5 +1,6 @@
-"""IPOPT's derivative callbacks from the stage functions (`solvers.nlp_derivatives`) against CasADi's
-own algorithmic differentiation of the same NLP graph (`build_nlp`), the exact reference.
+"""The NLP's functions from the stage functions (`solvers.nlp_derivatives`: IPOPT's callbacks, FATROP's
+library) against CasADi's own algorithmic differentiation of the same NLP graph (`build_nlp`), the
+exact reference.
 
 Both evaluate the same expressions in floating point and differ only in the order of operations, so
 they agree to a few hundred ulp of the largest entry (measured: 3e-16 relative at N = 100); the
@@ -14,10 +15,10 @@ import pytest
 
 from integrators.euler import SemiImplicitEuler
 from integrators.variational import VariationalIntegrator
-from problems import ur5_waypoints
+from problems import acrobot, ur5_waypoints
 from problems.spec import initial_guess, transcribe
 from solvers.nlp import Fatrop, Ipopt, NLPRun, build_nlp
-from solvers.nlp_derivatives import StageDerivativeCallbacks
+from solvers.nlp_derivatives import NLPFunctions
 
 RTOL = 1e-12
 LIMITED = dict(velocity_weight=0.0, T=1.0, waypoint_times=(0.3, 0.7), limits=("effort", "velocity", "position"))
@@ -44,7 +45,7 @@ def case(request):
     xs0, us0 = initial_guess(spec, ocp)
     w = nlp.pack(xs0, us0) + 0.05 * rng.standard_normal(nlp.w.numel())  # off the guess: every term nonzero
     lam = rng.standard_normal(nlp.g.numel())
-    return ocp, nlp, StageDerivativeCallbacks(ocp, nlp), w, lam
+    return ocp, nlp, NLPFunctions(ocp, nlp), w, lam
 
 
 def test_gradient_of_the_objective(case):
@@ -72,6 +73,52 @@ def test_hessian_of_the_lagrangian(case, sigma):
     assert _close(got, ref)
 
 
+@pytest.mark.parametrize("sigma", [1.0, 0.0])
+def test_fatrop_signatures(case, sigma):
+    """FATROP asks for ∇f alone and for (∇_x L, the whole ∇²L)."""
+    ocp, nlp, cb, w, lam = case
+    lagrangian = sigma * nlp.f + ca.dot(ca.DM(lam), nlp.g)
+    H, grad = ca.hessian(lagrangian, nlp.w)
+    ref_gl, ref_H = ca.Function("ref", [nlp.w], [grad, H])(w)
+    grad_f, hess_l = cb.functions("fatrop")[3:6:2]
+    gl, Hf = hess_l(w, [], sigma, lam)
+    assert _close(gl, ref_gl) and _close(Hf, ref_H)
+    assert _close(grad_f(w, []), cb.grad_f(w, [])[1])
+
+
+def test_parametric_functions_equal_the_constant_ones(case):
+    """With the stage parameters, terminal parameters and x̄₀ as the input p, every function gives the
+    same numbers at p = parameters() (the library of a task structure serves every seed)."""
+    ocp, nlp, cb, w, lam = case
+    par = NLPFunctions(ocp, nlp, parametric=True)
+    p = par.parameters()
+    assert p.size == ocp.stage_params.size + len(ocp.terminal_params) + ocp.x0.size
+    for a, b in zip(cb.functions("ipopt"), par.functions("ipopt")):
+        args = [w, []] if a.n_in() == 2 else [w, [], 0.5, lam]
+        got = b(*([w, p] if b.n_in() == 2 else [w, p, 0.5, lam]))
+        ref = a(*args)
+        ref, got = (ref if isinstance(ref, (list, tuple)) else [ref]), (got if isinstance(got, (list, tuple)) else [got])
+        for r, g in zip(ref[:3], got[:3]):  # nlp_grad's ∇_p output is NaN by design
+            assert _close(g, r), a.name()
+
+
+@pytest.mark.parametrize("plugin", ["ipopt", "fatrop"])
+@pytest.mark.parametrize("integrator", [SemiImplicitEuler(), VariationalIntegrator()], ids=["euler", "variational"])
+def test_library_solves_as_casadi(plugin, integrator, tmp_path):
+    """The compiled library (acrobot: a small build) and CasADi's own derivatives: same solution."""
+    spec = acrobot.build()
+    ocp = transcribe(spec, integrator, 0.05, compile=True, cache_dir=str(tmp_path))
+    xs0, us0 = initial_guess(spec, ocp)
+    lift = plugin == "fatrop" and ocp.explicit_step is None
+    jobs = [NLPRun(ocp, xs0, us0, plugin, lift=lift, derivatives=d, cache_dir=str(tmp_path)) for d in ("casadi", "library")]
+    for job in jobs:
+        job.run()
+    a, b = (job.result() for job in jobs)
+    assert a.status == b.status == "converged", (a.message, b.message)
+    assert np.max(np.abs(a.xs - b.xs)) <= 1e-6 and np.max(np.abs(a.us - b.us)) <= 1e-5
+    assert sorted(p.name.rsplit("_", 1)[0] for p in tmp_path.glob("nlp_*.so")) == [f"nlp_{plugin}"]
+
+
 def test_ipopt_same_solution_either_way():
     """Same IPOPT on the same NLP, derivatives from CasADi's AD or from the stage functions: the
     solutions agree to the solver's tolerance (the iterates differ by round-off only)."""
@@ -91,6 +138,8 @@ def test_derivatives_option_is_checked():
     with pytest.raises(ValueError, match="solver.derivatives"):
         Ipopt(derivatives="finite_differences")
     spec = ur5_waypoints.build(seed=0)
-    solver = Fatrop(derivatives="stage")
+    solver = Fatrop(derivatives="stage", compile=False)
     with pytest.raises(ValueError, match="solver.derivatives.*fatrop"):
         solver.prepare(solver.problem(spec, SemiImplicitEuler(), 0.1))
+    with pytest.raises(ValueError, match="solver.compile=true"):
+        Ipopt(derivatives="library", compile=False).prepare(solver.problem(spec, SemiImplicitEuler(), 0.1))
