@@ -42,7 +42,8 @@ def _plain_values(loader, parsed) -> list | None:
 
 def _key(loader, master: DictConfig, parsed, plain) -> tuple:
     plain_ids = {id(o) for o in plain}
-    return (str(master.hydra.job.config_name), repr(loader.get_search_path()),
+    search_path = tuple((e.provider, e.path) for e in loader.get_search_path().get_path())
+    return (str(master.hydra.job.config_name), search_path,
             tuple(OmegaConf.to_container(master.hydra.overrides.hydra)),
             tuple(o.input_line if id(o) not in plain_ids else f"{o.key_or_group}=…" for o in parsed))
 

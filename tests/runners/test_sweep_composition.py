@@ -76,3 +76,20 @@ def test_a_group_choice_is_never_served_from_the_memo(hydra):
         sweep_composition.uninstall()
     assert a.solver._target_ != b.solver._target_
     assert b.hydra.runtime.choices.solver == "ipopt"
+
+
+def test_the_memo_serves_a_new_loader_of_the_same_search_path(hydra):
+    """Sweep workers unpickle a new config loader for every job: the memo key is the search path's
+    content, not the loader object."""
+    from hydra._internal.config_loader_impl import ConfigLoaderImpl
+    from hydra._internal.utils import create_config_search_path
+
+    loader, master = hydra
+    other = ConfigLoaderImpl(config_search_path=create_config_search_path(str(CONFIGS)))
+    sweep_composition.install()
+    try:
+        ConfigLoaderImpl.load_sweep_config(loader, master, ["method=iddp_euler", "seed=1"])
+        ConfigLoaderImpl.load_sweep_config(other, master, ["method=iddp_euler", "seed=2"])
+        assert len(sweep_composition._MEMO) == 1
+    finally:
+        sweep_composition.uninstall()
