@@ -76,8 +76,9 @@ def replay(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: boo
 
 
 def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: bool = True,
-             control_timing: str = "interval", mj: MjRobot | None = None) -> dict:
-    """`replay` plus the simulated node states: ``{"metrics", "qs", "vs", "us_applied"}``."""
+             control_timing: str = "interval", mj: MjRobot | None = None, residuals: dict | None = None) -> dict:
+    """`replay` plus the simulated node states: ``{"metrics", "qs", "vs", "us_applied"}``.
+    ``residuals``: the hard terms' `hard_residuals` (built here when not given)."""
     import mujoco
 
     robot = spec.robot
@@ -139,27 +140,35 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
         qs[k], vs[k] = q, v
         energies[k] = float(d.energy[0] + d.energy[1])
 
+    ctrl_lo, ctrl_hi = m.actuator_ctrlrange[:, 0].copy(), m.actuator_ctrlrange[:, 1].copy()
+    bad_qacc = mujoco.mjtWarning.mjWARN_BADQACC
     node(0)
     for k in range(N):
         u_fb = np.zeros(nu)
         if feedback:
             dx = np.concatenate([pin.difference(robot.model, qbar[k], qs[k]), vs[k] - vbar[k]])
             u_fb = K[k] @ dx
+        held = -1  # the feedforward index the applied control was computed for (it changes at most per interval)
         for s in range(n_sub):
             t_mid = (k * n_sub + s + 0.5) * sim_dt
-            u = us[ff_index(t_mid)] + u_fb
-            if motors:
-                u = np.clip(u, m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1])
+            i_ff = ff_index(t_mid)
+            if i_ff != held:  # MuJoCo keeps ctrl and qfrc_applied between steps: set them when they change
+                held = i_ff
+                u = us[i_ff] + u_fb
+                if motors:
+                    u = np.clip(u, ctrl_lo, ctrl_hi)
+                if motors:  # the drives saturate at their ctrlrange (the task's torque limits): u is clipped above
+                    d.ctrl[:] = u
+                    tau = Bsel @ u
+                else:
+                    tau = Bsel @ u
+                    d.qfrc_applied[:] = 0.0
+                    d.qfrc_applied[act_dof] = tau
             if s == 0:
                 u_applied[k] = u
-            if motors:  # the drives saturate at their ctrlrange (the task's torque limits): u is clipped above
-                d.ctrl[:] = u
-                tau = Bsel @ u
-            else:
-                tau = Bsel @ u
-                d.qfrc_applied[:] = 0.0
-                d.qfrc_applied[act_dof] = tau
-            qpos_before, qvel_before = np.array(d.qpos[act_qadr]), np.array(d.qvel)
+            qpos_before = np.array(d.qpos[act_qadr])
+            if feet:
+                qvel_before = np.array(d.qvel)
             mujoco.mj_step(m, d)  # forward(state) → integrate; d.qfrc_constraint belongs to the pre-step state
             n_steps += 1
             work[k] += float(tau @ (d.qpos[act_qadr] - qpos_before))
@@ -170,8 +179,7 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
                 foot_lift = max(foot_lift, float(np.max(pos[:, 2] - foot0[:, 2])))
                 touching = set(np.asarray(d.contact.geom[:d.ncon]).ravel().tolist())
                 foot_touch += [g in touching for g in feet]
-            if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()) or \
-                    d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
+            if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()) or d.warning[bad_qacc].number > 0:
                 diverged = True
                 break
         if diverged:
@@ -179,7 +187,8 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
         mujoco.mj_forward(m, d)  # energy and kinematics of the node state
         node(k + 1)
 
-    metrics = _metrics(spec, mj, dt, qbar, vbar, qs, vs, energies, work, contact_work, u_applied)
+    metrics = _metrics(spec, mj, dt, qbar, vbar, qs, vs, energies, work, contact_work, u_applied,
+                       hard_residuals(spec) if residuals is None else residuals)
     metrics.update(replay_feedback=bool(feedback), replay_control_timing=control_timing, replay_sim_dt=float(sim_dt),
                    replay_steps=int(n_steps), replay_diverged=bool(diverged), replay_horizon=float(T))
     if feet:
@@ -194,7 +203,13 @@ def _nanmax(values) -> float:
     return float(np.max(a)) if a.size and not np.isnan(a).all() and not np.isnan(a).any() else math.nan
 
 
-def _metrics(spec, mj, dt, qbar, vbar, qs, vs, energies, work, contact_work, u_applied) -> dict:
+def hard_residuals(spec) -> dict:
+    """``r(q, v, u, target)`` of every hard term of the task, by name (CasADi functions: build once per task)."""
+    robot = spec.robot
+    return {t.name: residual_function(t, robot, robot.nq, robot.nv, robot.nu) for t in spec.terms if t.hard}
+
+
+def _metrics(spec, mj, dt, qbar, vbar, qs, vs, energies, work, contact_work, u_applied, residuals) -> dict:
     robot = spec.robot
     model, data = robot.model, robot.data
     N = len(work)
@@ -239,7 +254,7 @@ def _metrics(spec, mj, dt, qbar, vbar, qs, vs, energies, work, contact_work, u_a
     for term in spec.terms:
         if not term.hard:
             continue
-        f = residual_function(term, robot, robot.nq, robot.nv, robot.nu)
+        f = residuals[term.name]
         target = np.asarray(term.target, float).ravel()
         errs, dists = [], []
         for k in spec.stages_of(term, dt):
@@ -281,14 +296,15 @@ def replay_record(spec, integrator, dt: float, result, sim_dt: float = 0.001) ->
         entry.update(feedback=None, feedforward=None, message="non-finite trajectory: not replayed")
         return entry, None
     mj = model_for_spec(spec, timestep=sim_dt)
-    sims = {}
-    ff = simulate(spec, xs, us, dt, sim_dt=sim_dt, feedback=False, control_timing=timing, mj=mj)
+    sims, residuals = {}, hard_residuals(spec)
+    ff = simulate(spec, xs, us, dt, sim_dt=sim_dt, feedback=False, control_timing=timing, mj=mj, residuals=residuals)
     entry["feedforward"], sims["feedforward"] = ff["metrics"], ff["qs"]
     K = getattr(result, "K", None)
     if K is None:
         entry["feedback"] = None
         entry["message"] = f"solver {getattr(result, 'solver', '')!r} returned no feedback gains"
     else:
-        fb = simulate(spec, xs, us, dt, K=K, sim_dt=sim_dt, feedback=True, control_timing=timing, mj=mj)
+        fb = simulate(spec, xs, us, dt, K=K, sim_dt=sim_dt, feedback=True, control_timing=timing, mj=mj,
+                      residuals=residuals)
         entry["feedback"], sims["feedback"] = fb["metrics"], fb["qs"]
     return entry, sims
