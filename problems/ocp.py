@@ -16,6 +16,7 @@ so Jacobians and Hessians are on the state manifold.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -146,6 +147,18 @@ class OCP:
         return codegen._load(fn.name(), path)
 
     @cached_property
+    def structure_key(self) -> str:
+        """sha256 of what the stage functions' derivatives are built from: the serialized stage and terminal
+        functions and the state space's ⊕ (not the per-stage parameters: seeds and Δt share a structure)."""
+        sp = self.space
+        x, dx = ca.SX.sym("x", sp.nx), ca.SX.sym("dx", sp.ndx)
+        integrate = ca.Function("integrate", [x, dx], [sp.integrate_sym(x, dx)])
+        h = hashlib.sha256()
+        for fn in (self.stage_cost, self.stage_constraint, self.terminal_cost, self.terminal_constraint, integrate):
+            h.update(fn.serialize().encode() + b"\0")
+        return h.hexdigest()
+
+    @cached_property
     def libraries(self) -> dict:
         """The shared library of every function `maybe_compiled` compiled, by function name (what a
         library calling into them links against: `problems.codegen.compiled_library`)."""
@@ -195,14 +208,30 @@ def stage_derivatives(stage_outs: list[np.ndarray], terminal: np.ndarray, dims: 
         hx=hx, hxx=hxx.reshape(ndx, ndx), CT=CT.reshape(nT, ndx))
 
 
+#: the one-stage derivative functions (compiled when the OCP is) of every OCP structure this process has
+#: built, by `OCP.structure_key`: a sweep worker derives, hashes and loads each structure once, not once
+#: per run (deriving and serializing the UR5's exact Hessian costs ~0.1-0.2 s a run)
+_ONE_STAGE: dict[tuple, tuple] = {}
+
+
 class BatchedDerivatives:
     """First and second derivatives of all stages in tangent coordinates: one mapped call."""
 
     def __init__(self, ocp: OCP):
         self.ocp = ocp
         sp = ocp.space
+        self.dims = (sp.nx, sp.ndx, ocp.nu, ocp.nc, ocp.nT)
+        self._ready: dict[bool, tuple] = {}
+        self._compiled: dict[bool, tuple] = {}
+        #: structural sparsity of (C_z, H, C_N, h_xx) before densifying, per Hessian variant (set by `one_stage`)
+        self.patterns: dict[bool, tuple[ca.Sparsity, ...]] = {}
+        self.P, self.pT = ocp.stage_params, ocp.terminal_params
+
+    @cached_property
+    def _sym(self) -> dict:
+        """The symbolic pieces; each Hessian variant (exact / Gauss–Newton) is built from them on first use."""
+        ocp, sp = self.ocp, self.ocp.space
         ndx, nu = sp.ndx, ocp.nu
-        self.dims = (sp.nx, ndx, nu, ocp.nc, ocp.nT)
         s = _symbols(ocp)
         x, y, u, p, pT, lam, lamT = (s[k] for k in ("x", "y", "u", "p", "pT", "lam", "lamT"))
         dx, du, dy = ca.SX.sym("dx", ndx), ca.SX.sym("du", nu), ca.SX.sym("dy", ndx)
@@ -211,15 +240,9 @@ class BatchedDerivatives:
         le = ocp.stage_cost(xe, ue, p)
         ce = ocp.stage_constraint(xe, ue, ye, p)
         xT = sp.integrate_sym(x, dx)
-        # the symbolic pieces; each Hessian variant (exact / Gauss–Newton) is built on first use
-        self._sym = dict(x=x, y=y, u=u, p=p, pT=pT, lam=lam, lamT=lamT, dx=dx, z=z, le=le, ce=ce,
-                         Jc=ca.jacobian(ce, z), gl=ca.gradient(le, z),
-                         hT=ocp.terminal_cost(xT, pT), cTe=ocp.terminal_constraint(xT, pT))
-        self._ready: dict[bool, tuple] = {}
-        self._compiled: dict[bool, tuple] = {}
-        #: structural sparsity of (C_z, H, C_N, h_xx) before densifying, per Hessian variant (set by `symbolic`)
-        self.patterns: dict[bool, tuple[ca.Sparsity, ...]] = {}
-        self.P, self.pT = ocp.stage_params, ocp.terminal_params
+        return dict(x=x, y=y, u=u, p=p, pT=pT, lam=lam, lamT=lamT, dx=dx, z=z, le=le, ce=ce,
+                    Jc=ca.jacobian(ce, z), gl=ca.gradient(le, z),
+                    hT=ocp.terminal_cost(xT, pT), cTe=ocp.terminal_constraint(xT, pT))
 
     def symbolic(self, exact: bool) -> tuple[ca.Function, ca.Function]:
         """The one-stage ``(x, u, y, p, λ) -> (ℓ, ℓ_x, ℓ_u, c, C_x, C_u, C_y, H)`` and terminal
@@ -242,10 +265,19 @@ class BatchedDerivatives:
         return stage, term
 
     def one_stage(self, exact: bool) -> tuple[ca.Function, ca.Function]:
-        """`symbolic`, compiled when the OCP is (only the variant that is actually used)."""
+        """`symbolic`, compiled when the OCP is (only the variant that is actually used); shared by every
+        OCP of the same structure in this process (`_ONE_STAGE`)."""
         if exact not in self._compiled:
-            stage, term = self.symbolic(exact)
-            self._compiled[exact] = (self.ocp.maybe_compiled(stage), self.ocp.maybe_compiled(term))
+            ocp = self.ocp
+            key = (bool(exact), ocp.compile, ocp.cache_dir, ocp.structure_key)
+            if key not in _ONE_STAGE:
+                stage, term = self.symbolic(exact)
+                stage, term = ocp.maybe_compiled(stage), ocp.maybe_compiled(term)
+                libraries = {f.name(): ocp.libraries[f.name()] for f in (stage, term) if f.name() in ocp.libraries}
+                _ONE_STAGE[key] = (stage, term, self.patterns[exact], libraries)
+            stage, term, self.patterns[exact], libraries = _ONE_STAGE[key]
+            ocp.libraries.update(libraries)
+            self._compiled[exact] = (stage, term)
         return self._compiled[exact]
 
     def _functions(self, exact: bool):
