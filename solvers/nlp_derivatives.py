@@ -24,6 +24,8 @@ Hessian being ``ℓ'' + Σ λ_i c_i''``.
 """
 from __future__ import annotations
 
+import hashlib
+from functools import cached_property
 from pathlib import Path
 
 import casadi as ca
@@ -57,12 +59,29 @@ class NLPFunctions:
     (`parameters` gives its value for this OCP) instead of constants."""
 
     def __init__(self, ocp, nlp, parametric: bool = False):
-        sp, N = ocp.space, ocp.N
-        if sp.nx != sp.ndx:
+        if ocp.space.nx != ocp.space.ndx:
             raise ValueError("the NLP's stage functions need a vector-space state (nx = ndx)")
+        self.ocp, self.nlp, self.parametric = ocp, nlp, parametric
+
+    @property
+    def grad_f(self) -> ca.Function:
+        return self._built["grad_f"]
+
+    @property
+    def jac_g(self) -> ca.Function:
+        return self._built["jac_g"]
+
+    @property
+    def hess_lag(self) -> ca.Function:
+        return self._built["hess_lag"]
+
+    @cached_property
+    def _built(self) -> dict[str, ca.Function]:
+        """Every function, built on first use (a cached library needs none of them)."""
+        ocp, nlp, parametric = self.ocp, self.nlp, self.parametric
+        sp, N = ocp.space, ocp.N
         nx, nu, nc, nT = sp.nx, ocp.nu, ocp.nc, ocp.nT
         nz = 2 * nx + nu
-        self.ocp, self.nlp, self.parametric = ocp, nlp, parametric
         bd = ocp.batched_derivatives
         stage_der, term_der = bd.one_stage(True)
         Jc_sp, H_sp, JT_sp, HT_sp = bd.patterns[True]
@@ -170,21 +189,25 @@ class NLPFunctions:
         grad_l = sigma * grad + ca.mtimes(jac.T, lam_g)  # ∇_x(σ f + λᵀg)
         X = ["x", "p"]
         XL = ["x", "p", "lam_f", "lam_g"]
-        self.nlp_fn = ca.Function("nlp", [w, p], [f_val, g_val], X, ["f", "g"])
-        self.f = ca.Function("nlp_f", [w, p], [f_val], X, ["f"])
-        self.g = ca.Function("nlp_g", [w, p], [g_val], X, ["g"])
-        self.jac_g = ca.Function("nlp_jac_g", [w, p], [g_der, jac], X, ["g", "jac_g_x"])
-        # the signatures nlpsol asks each plug-in for (its API): IPOPT (f, ∇f) and triu(∇²L); FATROP ∇f and (∇L, ∇²L)
-        self.grad_f = ca.Function("nlp_grad_f", [w, p], [f_der, grad], X, ["f", "grad_f_x"])
-        self.hess_lag = ca.Function("nlp_hess_l", [w, p, sigma, lam_g], [hessian(upper=True)], XL,
-                                    ["triu_hess_gamma_x_x"])
-        self._fatrop = (ca.Function("nlp_grad_f", [w, p], [grad], X, ["grad_f_x"]),
-                        ca.Function("nlp_hess_l", [w, p, sigma, lam_g], [grad_l, hessian(upper=False)], XL,
-                                    ["grad_gamma_x", "hess_gamma_x_x"]))
-        # ∇_p is not assembled (the stage functions' parameter derivatives are not compiled): NaN, never a
-        # wrong number; the solvers are run with calc_lam_p off, so nothing reads it
-        self.grad = ca.Function("nlp_grad", [w, p, sigma, lam_g], [f_der, g_der, grad_l, ca.DM.nan(p.numel(), 1)],
-                                XL, ["f", "g", "grad_gamma_x", "grad_gamma_p"])
+        return {
+            "nlp": ca.Function("nlp", [w, p], [f_val, g_val], X, ["f", "g"]),
+            "nlp_f": ca.Function("nlp_f", [w, p], [f_val], X, ["f"]),
+            "nlp_g": ca.Function("nlp_g", [w, p], [g_val], X, ["g"]),
+            "jac_g": ca.Function("nlp_jac_g", [w, p], [g_der, jac], X, ["g", "jac_g_x"]),
+            # the signatures nlpsol asks each plug-in for (its API): IPOPT (f, ∇f) and triu(∇²L); FATROP ∇f
+            # and (∇L, ∇²L)
+            "grad_f": ca.Function("nlp_grad_f", [w, p], [f_der, grad], X, ["f", "grad_f_x"]),
+            "hess_lag": ca.Function("nlp_hess_l", [w, p, sigma, lam_g], [hessian(upper=True)], XL,
+                                    ["triu_hess_gamma_x_x"]),
+            "fatrop_grad_f": ca.Function("nlp_grad_f", [w, p], [grad], X, ["grad_f_x"]),
+            "fatrop_hess_l": ca.Function("nlp_hess_l", [w, p, sigma, lam_g], [grad_l, hessian(upper=False)], XL,
+                                         ["grad_gamma_x", "hess_gamma_x_x"]),
+            # ∇_p is not assembled (the stage functions' parameter derivatives are not compiled): NaN, never a
+            # wrong number; the solvers are run with calc_lam_p off, so nothing reads it
+            "nlp_grad": ca.Function("nlp_grad", [w, p, sigma, lam_g],
+                                    [f_der, g_der, grad_l, ca.DM.nan(p.numel(), 1)], XL,
+                                    ["f", "g", "grad_gamma_x", "grad_gamma_p"]),
+        }
 
     def parameters(self) -> np.ndarray:
         """The value of ``p`` for this OCP (empty unless ``parametric``)."""
@@ -200,15 +223,38 @@ class NLPFunctions:
 
     def functions(self, plugin: str) -> list[ca.Function]:
         """Every function ``casadi.nlpsol(plugin)`` looks up in a library (`LIBRARY_FUNCTIONS`, in that order)."""
-        grad_f, hess_lag = self._fatrop if plugin == "fatrop" else (self.grad_f, self.hess_lag)
-        return [self.nlp_fn, self.f, self.g, grad_f, self.jac_g, hess_lag, self.grad]
+        b = self._built
+        grad_f, hess_l = (b["fatrop_grad_f"], b["fatrop_hess_l"]) if plugin == "fatrop" else (b["grad_f"], b["hess_lag"])
+        return [b["nlp"], b["nlp_f"], b["nlp_g"], grad_f, b["jac_g"], hess_l, b["nlp_grad"]]
+
+    def identity(self, plugin: str) -> str:
+        """sha256 of everything the library's functions are made of, without building them: the OCP's
+        structure key (its stage functions), the NLP's layout (index maps, row maps, signs), the options
+        and this module's source (the code that assembles them)."""
+        nlp, ocp = self.nlp, self.ocp
+        h = hashlib.sha256()
+        h.update(f"{plugin}|{self.parametric}|{ocp.structure_key}|{nlp.w.numel()}|{nlp.g.numel()}|{nlp.lifted}|"
+                 f"{ocp.stage_params.shape}|{len(ocp.terminal_params)}".encode())
+        arrays = [*nlp.x_index, *nlp.u_index, *nlp.y_index, nlp.terminal_rows, nlp.x0_rows, *nlp.linear_entries]
+        arrays += [a for rows in nlp.stage_rows for a in rows]
+        if not self.parametric:  # the parameters are constants of the functions
+            arrays += [ocp.stage_params, np.asarray(ocp.terminal_params, float), np.asarray(ocp.x0, float)]
+        for a in arrays:
+            a = np.ascontiguousarray(a)
+            h.update(f"{a.dtype}{a.shape}".encode() + a.tobytes())
+        h.update(Path(__file__).read_bytes())
+        return h.hexdigest()
 
     def library(self, plugin: str, cache_dir: str | None = None) -> Path:
-        """The functions compiled into one library (cached; calls into the OCP's compiled stage functions)."""
+        """The functions compiled into one library (cached by `identity`, built only when it is missing;
+        calls into the OCP's compiled stage functions)."""
         from problems.codegen import compiled_library
 
         ocp = self.ocp
         if not ocp.compile:
             raise ValueError("an NLP library calls the OCP's compiled stage functions: set solver.compile=true")
+        ocp.batched_derivatives.one_stage(True)  # compiled (or loaded) and recorded in ocp.libraries
+        ocp.batched_values  # noqa: B018 — likewise
         links = {k: ocp.libraries[k] for k in ("stage_der_exact", "term_der_exact", "stage_val", "term_val")}
-        return compiled_library(f"nlp_{plugin}", self.functions(plugin), links, cache_dir)
+        return compiled_library(f"nlp_{plugin}", lambda: self.functions(plugin), links, cache_dir,
+                                identity=self.identity(plugin))

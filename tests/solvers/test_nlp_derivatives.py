@@ -143,3 +143,17 @@ def test_derivatives_option_is_checked():
         solver.prepare(solver.problem(spec, SemiImplicitEuler(), 0.1))
     with pytest.raises(ValueError, match="solver.compile=true"):
         Ipopt(derivatives="library", compile=False).prepare(solver.problem(spec, SemiImplicitEuler(), 0.1))
+
+
+def test_library_identity():
+    """One library per task structure, horizon, layout and plug-in; seeds share it (parametric)."""
+    def fns(seed, dt, lift=False, parametric=True):
+        ocp = transcribe(ur5_waypoints.build(seed=seed), SemiImplicitEuler(), dt)
+        return NLPFunctions(ocp, build_nlp(ocp, lift=lift), parametric=parametric)
+
+    a, b = fns(0, 0.1), fns(4, 0.1)
+    assert a.identity("fatrop") == b.identity("fatrop")
+    assert len({a.identity("fatrop"), a.identity("ipopt"), fns(0, 0.05).identity("fatrop"),
+                fns(0, 0.1, lift=True).identity("fatrop")}) == 4
+    # constants in the functions: the seed's numbers are part of the identity
+    assert fns(0, 0.1, parametric=False).identity("ipopt") != fns(4, 0.1, parametric=False).identity("ipopt")
