@@ -31,6 +31,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+#: per process: the parametric functions of every NLP structure built so far, by `NLPFunctions.identity`
+_CORES: dict[str, dict] = {}
+
 #: the functions ``casadi.nlpsol`` looks up in a library it is given (their names are its API)
 LIBRARY_FUNCTIONS = ("nlp", "nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")
 
@@ -77,7 +80,27 @@ class NLPFunctions:
 
     @cached_property
     def _built(self) -> dict[str, ca.Function]:
-        """Every function, built on first use (a cached library needs none of them)."""
+        """Every function, built on first use (a cached library needs none of them). Without
+        ``parametric`` each is a call of the parametric function at this OCP's parameters, whose
+        build this process shares across the instances (seeds) of a structure (`_CORES`)."""
+        if self.parametric:
+            return self._assemble()
+        core = NLPFunctions(self.ocp, self.nlp, parametric=True)
+        key = core.identity("")
+        if key not in _CORES:
+            _CORES[key] = core._built
+        p_value = ca.DM(core.parameters())
+        out = {}
+        for name, fn in _CORES[key].items():
+            ins = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+            ins[1] = ca.MX.sym("p", 0)
+            outs = fn.call([ins[0], p_value, *ins[2:]])
+            if name == "nlp_grad":  # ∇_p of a constant-parameter NLP is empty
+                outs = [*outs[:3], ca.DM.zeros(0, 1)]
+            out[name] = ca.Function(fn.name(), ins, outs, fn.name_in(), fn.name_out())
+        return out
+
+    def _assemble(self) -> dict[str, ca.Function]:
         ocp, nlp, parametric = self.ocp, self.nlp, self.parametric
         sp, N = ocp.space, ocp.N
         nx, nu, nc, nT = sp.nx, ocp.nu, ocp.nc, ocp.nT
