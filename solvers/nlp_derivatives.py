@@ -248,7 +248,10 @@ class NLPFunctions:
         """Every function ``casadi.nlpsol(plugin)`` looks up in a library (`LIBRARY_FUNCTIONS`, in that order)."""
         b = self._built
         grad_f, hess_l = (b["fatrop_grad_f"], b["fatrop_hess_l"]) if plugin == "fatrop" else (b["grad_f"], b["hess_lag"])
-        return [b["nlp"], b["nlp_f"], b["nlp_g"], grad_f, b["jac_g"], hess_l, b["nlp_grad"]]
+        fns = [b["nlp"], b["nlp_f"], b["nlp_g"], grad_f, b["jac_g"], hess_l, b["nlp_grad"]]
+        if tuple(f.name() for f in fns) != LIBRARY_FUNCTIONS:  # nlpsol finds them by these names
+            raise RuntimeError(f"NLP library functions {[f.name() for f in fns]} != {list(LIBRARY_FUNCTIONS)}")
+        return fns
 
     def identity(self, plugin: str) -> str:
         """sha256 of everything the library's functions are made of, without building them: the OCP's
