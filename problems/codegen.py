@@ -191,23 +191,17 @@ def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = 
     return _load(fn.name(), compiled_path(fn, cache_dir, flags))
 
 
-def compiled_library(name: str, fns, links: dict[str, Path] | None = None, cache_dir: str | Path | None = None,
-                     flags: str = DEFAULT_FLAGS, identity: str | None = None) -> Path:
-    """One verified shared library holding every function of ``fns`` under its own name (what
-    ``casadi.nlpsol(name, plugin, library)`` loads), built unless cached. ``links``: the compiled
-    libraries (`compiled_path`) the functions call, by function name; their paths and sha256 are
-    part of the key, so a rebuilt dependency rebuilds this library too.
+def compiled_library(name: str, make, identity: str, links: dict[str, Path] | None = None,
+                     cache_dir: str | Path | None = None, flags: str = DEFAULT_FLAGS) -> Path:
+    """One verified shared library holding every function ``make()`` returns, each under its own name
+    (what ``casadi.nlpsol(name, plugin, library)`` loads), built unless cached.
 
-    ``identity``: an exact identity of the functions supplied by the caller (e.g. a hash of what they
-    are built from) instead of their serialized graphs, for functions that cost more to build and
-    serialize than the library saves; ``fns`` is then a callable returning them, called only to build."""
+    ``identity``: an exact identity of those functions supplied by the caller (a hash of what they are
+    built from), in place of their serialized graphs, which cost more to build and serialize than the
+    library saves; ``make`` is called only to build. ``links``: the compiled libraries (`compiled_path`)
+    the functions call, by function name; their paths and sha256 are part of the key, so a rebuilt
+    dependency rebuilds this library too."""
     links = {k: Path(v).resolve() for k, v in sorted((links or {}).items())}
-    if identity is None:
-        fns = list(fns)
-        identity = hashlib.sha256("".join(f.name() + "\0" + f.serialize() for f in fns).encode()).hexdigest()
-        make = lambda: fns  # noqa: E731
-    else:
-        make = fns
     inputs = {"format": SIDECAR_FORMAT, "name": name, **toolchain(), "flags": flags, "graph_sha256": identity,
               "links": {k: [str(v), _sha256(v)] for k, v in links.items()}}
     lib = _cache(cache_dir) / f"{name}_{_key_of(inputs)}.so"

@@ -28,8 +28,8 @@ _MEMO: dict[tuple, tuple[DictConfig, list[str]]] = {}
 _INSTALLED = {"original": None}
 
 
-def _plain_values(loader, parsed) -> list | None:
-    """The overrides that are plain value assignments, or None if ``parsed`` has one Hydra must compose."""
+def _plain_values(loader, parsed) -> list:
+    """The overrides of ``parsed`` that are plain value assignments (the others go into the memo key)."""
     from hydra.core.override_parser.types import OverrideType, ValueType
 
     plain = []

@@ -353,9 +353,6 @@ class _NLPSolver(Solver):
 
     def prepare(self, problem: Problem, callback=None) -> None:
         o, ocp = self.opt, problem.ocp
-        if o.derivatives not in DERIVATIVES[self.plugin]:
-            raise ValueError(f"solver.derivatives must be one of {list(DERIVATIVES[self.plugin])} for {self.name}, "
-                             f"got {o.derivatives!r}")
         self._job = NLPRun(ocp, problem.xs0, problem.us0, self.plugin, lift=self.lift_implicit and ocp.explicit_step is None,
                            graph=o.graph, derivatives=o.derivatives, max_iter=o.max_iter, tol=o.tol,
                            solver_options=o.options, callback=callback, name=self.name, cache_dir=o.cache_dir)

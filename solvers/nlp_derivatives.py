@@ -282,5 +282,4 @@ class NLPFunctions:
         ocp.batched_derivatives.one_stage(True)  # compiled (or loaded) and recorded in ocp.libraries
         ocp.batched_values  # noqa: B018 — likewise
         links = {k: ocp.libraries[k] for k in ("stage_der_exact", "term_der_exact", "stage_val", "term_val")}
-        return compiled_library(f"nlp_{plugin}", lambda: self.functions(plugin), links, cache_dir,
-                                identity=self.identity(plugin))
+        return compiled_library(f"nlp_{plugin}", lambda: self.functions(plugin), self.identity(plugin), links, cache_dir)

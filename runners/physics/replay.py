@@ -155,9 +155,8 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
             if i_ff != held:  # MuJoCo keeps ctrl and qfrc_applied between steps: set them when they change
                 held = i_ff
                 u = us[i_ff] + u_fb
-                if motors:
+                if motors:  # the drives saturate at their ctrlrange (the task's torque limits)
                     u = np.clip(u, ctrl_lo, ctrl_hi)
-                if motors:  # the drives saturate at their ctrlrange (the task's torque limits): u is clipped above
                     d.ctrl[:] = u
                     tau = Bsel @ u
                 else:
