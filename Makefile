@@ -45,23 +45,37 @@ run: $(STAMP)
 	$(PY) -m runners.solve $(ARGS)
 
 ## make tables: run every experiment whose records are not cached (table1 — which also feeds
-## Tables II and III —, figure1, figure2, peers, limits), then collect, tables, figures and paper/REPORT.md.
+## Tables II and III —, figure1, figure2, figure5, peers, limits), then collect, tables, figures and paper/REPORT.md.
+## The single-run experiments of CONCURRENT run at the same time, each in one process (their output is
+## printed when all have finished); the others one after the other, each on all cores.
 ## QUICK=1: the ~2-minute subset (+experiment=quick and figure1). ARGS='...' is passed to every sweep
 ## (e.g. ARGS='hydra.launcher.n_jobs=2' or ARGS='hydra/launcher=slurm').
 EXPERIMENTS ?= table1 figure1 figure2 figure5 peers limits
+CONCURRENT ?= figure1 figure2 figure5
 ifeq ($(QUICK),1)
 EXPERIMENTS := quick figure1
 endif
 tables: $(STAMP) gl
 	@start=$$(date +%s); \
+	experiment() { \
+	  $(PY) -m runners.manifest check $$1 $(ARGS) && return 0; \
+	  echo "== make tables: experiment $$1"; \
+	  rm -rf results/sweeps/$$1; \
+	  if $(PY) -m runners.solve -m +experiment=$$1 hydra.sweep.dir=results/sweeps/$$1 $$2 $(ARGS); then \
+	    $(PY) -m runners.manifest write $$1 results/sweeps/$$1 $(ARGS); \
+	  else echo "[warning] experiment $$1 stopped (exit $$?): its missing runs show as 'not run'"; fi; \
+	}; \
+	one_process="hydra.launcher.n_jobs=1"; case "$(ARGS)" in *hydra.launcher*|*hydra/launcher*) one_process="";; esac; \
+	together=""; \
 	for e in $(EXPERIMENTS); do \
-	  $(PY) -m runners.manifest check $$e $(ARGS) && continue; \
-	  echo "== make tables: experiment $$e"; \
-	  rm -rf results/sweeps/$$e; \
-	  if $(PY) -m runners.solve -m +experiment=$$e hydra.sweep.dir=results/sweeps/$$e $(ARGS); then \
-	    $(PY) -m runners.manifest write $$e results/sweeps/$$e $(ARGS); \
-	  else echo "[warning] experiment $$e stopped (exit $$?): its missing runs show as 'not run'"; fi; \
+	  case " $(CONCURRENT) " in *" $$e "*) together="$$together $$e"; continue;; esac; \
+	  experiment $$e; \
 	done; \
+	if [ -n "$$together" ]; then \
+	  mkdir -p results/sweeps; \
+	  for e in $$together; do experiment $$e "$$one_process" > results/sweeps/$$e.log 2>&1 & done; wait; \
+	  for e in $$together; do cat results/sweeps/$$e.log; done; \
+	fi; \
 	echo "== make tables: collect, tables, figures, report"; \
 	$(PY) -m runners.reporting.collect && $(PY) -m runners.reporting.tables > /dev/null && $(PY) -m runners.reporting.figures \
 	  && { $(PY) -m runners.physics.motion_figures --paper || true; } \

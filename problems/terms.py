@@ -10,6 +10,7 @@ residual models.
 """
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -142,11 +143,22 @@ class JointPosition(Term):
         return _minus(q, target)
 
 
+#: `residual_function`'s functions, by what they are made of: a sweep worker replays every run of a task with
+#: the same terms and robot, and building them costs ~15 ms a run (UR5)
+_RESIDUALS: dict[tuple, ca.Function] = {}
+
+
 def residual_function(term: Term, robot, nq: int, nv: int, nu: int) -> ca.Function:
-    """``r(q, v, u, target)`` as a CasADi function."""
-    q, v, u = ca.SX.sym("q", nq), ca.SX.sym("v", nv), ca.SX.sym("u", nu)
-    tgt = ca.SX.sym("target", int(np.size(term.target)))
-    return ca.Function(term.name, [q, v, u, tgt], [term.residual(robot, q, v, u, tgt)])
+    """``r(q, v, u, target)`` as a CasADi function (built once per process for equal terms and robots: the
+    target is an input, every other field of the term and the robot's model and actuation are the key)."""
+    fields_ = tuple((f.name, repr(getattr(term, f.name))) for f in dataclasses.fields(term) if f.name != "target")
+    # robot.sym is the process's one symbolic model per model content (problems/symbolic_dynamics.py)
+    key = (type(term), fields_, int(np.size(term.target)), id(robot.sym), robot.B.tobytes(), nq, nv, nu)
+    if key not in _RESIDUALS:
+        q, v, u = ca.SX.sym("q", nq), ca.SX.sym("v", nv), ca.SX.sym("u", nu)
+        tgt = ca.SX.sym("target", int(np.size(term.target)))
+        _RESIDUALS[key] = ca.Function(term.name, [q, v, u, tgt], [term.residual(robot, q, v, u, tgt)])
+    return _RESIDUALS[key]
 
 
 @dataclass

@@ -141,7 +141,16 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
         energies[k] = float(d.energy[0] + d.energy[1])
 
     ctrl_lo, ctrl_hi = m.actuator_ctrlrange[:, 0].copy(), m.actuator_ctrlrange[:, 1].copy()
-    bad_qacc = mujoco.mjtWarning.mjWARN_BADQACC
+    # MuJoCo resets the state (and counts a warning) on a non-finite or huge position, velocity or
+    # acceleration: any of the three ends the replay
+    unstable = [d.warning[w] for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                       mujoco.mjtWarning.mjWARN_BADQACC)]
+    # the step loop runs ~1500 times per replay: views bound once (d.qpos etc. build a new array per access),
+    # the actuated coordinates as a slice when they are contiguous (a copy by slice, not by index array)
+    qpos, qvel, qfrc_applied, ctrl = d.qpos, d.qvel, d.qfrc_applied, d.ctrl
+    lo = int(act_qadr[0]) if act_qadr.size else 0
+    act_q = slice(lo, lo + act_qadr.size) if np.array_equal(act_qadr, np.arange(lo, lo + act_qadr.size)) else act_qadr
+    step = mujoco.mj_step
     node(0)
     for k in range(N):
         u_fb = np.zeros(nu)
@@ -149,28 +158,28 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
             dx = np.concatenate([pin.difference(robot.model, qbar[k], qs[k]), vs[k] - vbar[k]])
             u_fb = K[k] @ dx
         held = -1  # the feedforward index the applied control was computed for (it changes at most per interval)
+        work_k = 0.0
         for s in range(n_sub):
-            t_mid = (k * n_sub + s + 0.5) * sim_dt
-            i_ff = ff_index(t_mid)
+            i_ff = ff_index((k * n_sub + s + 0.5) * sim_dt)
             if i_ff != held:  # MuJoCo keeps ctrl and qfrc_applied between steps: set them when they change
                 held = i_ff
                 u = us[i_ff] + u_fb
                 if motors:  # the drives saturate at their ctrlrange (the task's torque limits)
                     u = np.clip(u, ctrl_lo, ctrl_hi)
-                    d.ctrl[:] = u
+                    ctrl[:] = u
                     tau = Bsel @ u
                 else:
                     tau = Bsel @ u
-                    d.qfrc_applied[:] = 0.0
-                    d.qfrc_applied[act_dof] = tau
+                    qfrc_applied[:] = 0.0
+                    qfrc_applied[act_dof] = tau
             if s == 0:
                 u_applied[k] = u
-            qpos_before = np.array(d.qpos[act_qadr])
+            qpos_before = qpos[act_q].copy()
             if feet:
-                qvel_before = np.array(d.qvel)
-            mujoco.mj_step(m, d)  # forward(state) → integrate; d.qfrc_constraint belongs to the pre-step state
+                qvel_before = qvel.copy()
+            step(m, d)  # forward(state) → integrate; d.qfrc_constraint belongs to the pre-step state
             n_steps += 1
-            work[k] += float(tau @ (d.qpos[act_qadr] - qpos_before))
+            work_k += float(tau @ (qpos[act_q] - qpos_before))
             if feet:
                 contact_work[k] += float(d.qfrc_constraint @ qvel_before) * sim_dt
                 pos = d.geom_xpos[feet]
@@ -178,9 +187,11 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
                 foot_lift = max(foot_lift, float(np.max(pos[:, 2] - foot0[:, 2])))
                 touching = set(np.asarray(d.contact.geom[:d.ncon]).ravel().tolist())
                 foot_touch += [g in touching for g in feet]
-            if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()) or d.warning[bad_qacc].number > 0:
+            if unstable[0].number or unstable[1].number or unstable[2].number or not (
+                    math.isfinite(qpos.sum()) and math.isfinite(qvel.sum())):
                 diverged = True
                 break
+        work[k] = work_k
         if diverged:
             break
         mujoco.mj_forward(m, d)  # energy and kinematics of the node state

@@ -128,3 +128,22 @@ def test_ur5_waypoints_are_reachable_seeded_and_above_the_table():
         if p[2] >= 0.05:
             found.append(p)
     np.testing.assert_allclose(wa, np.array(found), atol=0)
+
+
+def test_residual_functions_are_shared_by_equal_terms_only():
+    """`residual_function` builds one function per term content and robot (the target is an input): two
+    robots of one model and two targets share it; another frame, robot or actuation does not."""
+    other = Robot("ur5")
+    a = FramePosition("p", frame="tool0", target=np.array([0.3, -0.2, 0.5]))
+    b = FramePosition("p", frame="tool0", target=np.array([-0.1, 0.4, 0.2]))
+    assert residual_function(a, ROBOT, 6, 6, 6) is residual_function(b, other, 6, 6, 6)
+    assert residual_function(FramePosition("p", frame="wrist_1_link", target=b.target), ROBOT, 6, 6, 6) \
+        is not residual_function(a, ROBOT, 6, 6, 6)
+    assert residual_function(FramePosition("p", frame="tool0", target=b.target), Robot("ur5", actuated=[0, 1, 2]),
+                             6, 6, 3) is not residual_function(a, ROBOT, 6, 6, 6)
+    # the shared function evaluates each target's residual (against Pinocchio)
+    data = ROBOT.model.createData()
+    pin.framesForwardKinematics(ROBOT.model, data, Q)
+    p = data.oMf[ROBOT.model.getFrameId("tool0")].translation
+    for term in (a, b):
+        np.testing.assert_allclose(_eval(term), p - term.target, atol=TOL)

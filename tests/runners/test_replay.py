@@ -201,3 +201,15 @@ def test_the_twin_is_reused_for_the_same_robot_and_options():
     limited = ur5_waypoints.build(seed=0, limits=["effort"])
     boxed = model_for_spec(limited, timestep=0.001)
     assert boxed is not first and boxed.model.nu == limited.robot.nu and first.model.nu == 0
+
+
+def test_replay_stops_where_mujoco_resets_an_unstable_state(ur5_plan):
+    """Torques of 1e12 N·m blow the state up within the first interval: MuJoCo resets it (and counts a
+    warning), and the replay stops there instead of simulating on from the reset: diverged, the node
+    states after it missing, the whole-horizon metrics NaN."""
+    spec, xs, us, dt = ur5_plan
+    m = simulate(spec, xs, np.full_like(us, 1e12), dt, feedback=False)
+    r = m["metrics"]
+    assert r["replay_diverged"] and r["replay_steps"] <= round(dt / 0.001)
+    assert np.isnan(m["qs"][1:]).all()
+    assert np.isnan(r["replay_energy_residual"]) and np.isnan(r["replay_tracking_error"])
