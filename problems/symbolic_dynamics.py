@@ -544,8 +544,18 @@ class SymbolicDynamics:
         return self._world_placements(_as_sx(q, self.nq, "q"))[1:]
 
     def frame_placement(self, q: ArrayLike, frame_id: int) -> Placement:
-        """(R, p) == data.oMf[frame_id] after updateFramePlacements."""
-        q = _as_sx(q, self.nq, "q")
+        """(R, p) == data.oMf[frame_id] after updateFramePlacements; traced once per frame, like the
+        `_traced_once` algorithms (a transcription places the waypoint frames three times, ~7 ms each on the UR5)."""
+        key = f"frame_placement_{int(frame_id)}"
+        fn = self._traced.get(key)
+        if fn is None:
+            qs = ca.SX.sym("q", self.nq)
+            fn = ca.Function(key, [qs], list(self._frame_placement(qs, int(frame_id))))
+            self._traced[key] = fn
+        R, p = fn(_as_sx(q, self.nq, "q"))
+        return R, p
+
+    def _frame_placement(self, q: ca.SX, frame_id: int) -> Placement:
         frame = self.model.frames[frame_id]
         # Only the chain to the frame's joint is needed.
         R, p = ca.SX.eye(3), ca.SX.zeros(3, 1)

@@ -141,12 +141,19 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
     _atomic_write(Path(path), lambda f: f.write(text.encode()))
 
 
-def write_record(path: str | os.PathLike, record: dict) -> None:
-    """Validate ``record`` and write it as JSON, atomically (no partial file is ever visible)."""
+def record_json(record: dict, source: str = "record") -> tuple[dict, bytes]:
+    """``(plain, text)``: the record in plain JSON types, validated, and its file content (what
+    `write_record` writes; for writing one record to several places, converted once)."""
     record = to_jsonable(record)
-    validate_record(record, source=str(path))
-    text = json.dumps(record, indent=1, sort_keys=True, allow_nan=False) + "\n"
-    _atomic_write(Path(path), lambda f: f.write(text.encode()))
+    validate_record(record, source=source)
+    return record, (json.dumps(record, indent=1, sort_keys=True, allow_nan=False) + "\n").encode()
+
+
+def write_record(path: str | os.PathLike, record: dict | bytes) -> None:
+    """Validate ``record`` and write it as JSON, atomically (no partial file is ever visible);
+    ``bytes``: the text `record_json` made of it."""
+    text = record if isinstance(record, bytes) else record_json(record, source=str(path))[1]
+    _atomic_write(Path(path), lambda f: f.write(text))
 
 
 def write_trajectory(path: str | os.PathLike, xs: np.ndarray, us: np.ndarray) -> None:

@@ -355,12 +355,13 @@ def _finish(rec: dict, result, cache_dir: Path, run_dir: Path) -> dict:
         records.write_trajectory(run_dir / "trajectory.npz", result.xs, result.us)
     else:
         cached_npz.unlink(missing_ok=True)  # no stale trajectory beside an error record (another writer may race)
-    records.write_record(cached_json, rec)
-    records.write_record(run_dir / "record.json", rec)
+    plain, text = records.record_json(rec, source=str(cached_json))
+    records.write_record(cached_json, text)
+    records.write_record(run_dir / "record.json", text)
     if rec["status"] == "error":
         print(f"[error] {rec['run_name']}: {rec['message'].splitlines()[0]}", file=sys.stderr)
     print(_summary(rec))
-    return records.to_jsonable(rec)
+    return plain
 
 
 def _in_multirun() -> bool:
