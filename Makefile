@@ -56,7 +56,7 @@ ifeq ($(QUICK),1)
 EXPERIMENTS := quick figure1
 endif
 tables: $(STAMP) gl
-	@start=$$(date +%s); \
+	@start=$$(date +%s); times=""; \
 	experiment() { \
 	  $(PY) -m runners.manifest check $$1 $(ARGS) && return 0; \
 	  echo "== make tables: experiment $$1"; \
@@ -69,18 +69,21 @@ tables: $(STAMP) gl
 	together=""; \
 	for e in $(EXPERIMENTS); do \
 	  case " $(CONCURRENT) " in *" $$e "*) together="$$together $$e"; continue;; esac; \
-	  experiment $$e; \
+	  t0=$$(date +%s); experiment $$e; times="$$times, $$e $$(( $$(date +%s) - t0 )) s"; \
 	done; \
 	if [ -n "$$together" ]; then \
-	  mkdir -p results/sweeps; \
+	  t0=$$(date +%s); mkdir -p results/sweeps; \
 	  for e in $$together; do experiment $$e "$$one_process" > results/sweeps/$$e.log 2>&1 & done; wait; \
 	  for e in $$together; do cat results/sweeps/$$e.log; done; \
+	  times="$$times,$$together (concurrently) $$(( $$(date +%s) - t0 )) s"; \
 	fi; \
-	echo "== make tables: collect, tables, figures, report"; \
+	echo "== make tables: collect, tables, figures, report"; t0=$$(date +%s); \
 	$(PY) -m runners.reporting.collect && $(PY) -m runners.reporting.tables > /dev/null && $(PY) -m runners.reporting.figures \
 	  && { $(PY) -m runners.physics.motion_figures --paper || true; } \
 	  && $(PY) -m runners.reporting.report && cat paper/tables/table1.md; \
-	status=$$?; echo "make tables: $$(( $$(date +%s) - start )) s (experiments: $(EXPERIMENTS))"; exit $$status
+	status=$$?; \
+	echo "make tables: $$(( $$(date +%s) - start )) s ($${times#, }, collect/tables/figures/report $$(( $$(date +%s) - t0 )) s)"; \
+	exit $$status
 
 ## make claims: the claims of §IV over CLAIMS_SEEDS (START:STOP, default 0:100): runs what is not cached
 ## (+experiment=claims: the Table I grid under every protocol; figure1, figure2 for C5, C6), then writes
