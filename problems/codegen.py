@@ -41,6 +41,11 @@ DEFAULT_CACHE = Path(os.environ.get("IDDP_BENCH_CACHE", Path.home() / ".cache" /
 COMPILE_LOG: dict[str, float] = {}
 
 DEFAULT_FLAGS = "-O1"
+#: functions with more SX instructions than this are compiled at ``LARGE_FLAGS``: gcc's time at -O1 grows
+#: faster than the function (Solo-8's exact stage derivatives, 234 744 instructions: 77 s at -O1, 18 s at
+#: -O0, and -O0 evaluates them 3x faster than CasADi's virtual machine); the UR5's (37 503) stay at -O1
+LARGE_FUNCTION = 100_000
+LARGE_FLAGS = "-O0"
 COMPILER = "gcc"
 #: version of the sidecar layout (a change rebuilds every library)
 SIDECAR_FORMAT = 1
@@ -153,7 +158,10 @@ def _build(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ..
     sidecar = {"inputs": inputs, "sha256": digest, "built": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     _write_atomic(sidecar_path(lib), (json.dumps(sidecar, indent=1, sort_keys=True) + "\n").encode())
     name = lib.name.rsplit("_", 1)[0]
-    COMPILE_LOG[name] = COMPILE_LOG.get(name, 0.0) + time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0
+    COMPILE_LOG[name] = COMPILE_LOG.get(name, 0.0) + elapsed
+    # a first build is what makes a first run slow: say so (later runs load the cached library)
+    print(f"[codegen] built {name} ({inputs['flags']}) in {elapsed:.1f} s -> {lib.parent}", file=sys.stderr, flush=True)
 
 
 def _built(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ...] = ()) -> Path:
@@ -180,13 +188,23 @@ def _cache(cache_dir: str | Path | None) -> Path:
     return cache
 
 
-def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = DEFAULT_FLAGS) -> Path:
-    """The verified shared library of ``fn`` (built unless cached); its symbol is ``fn.name()``."""
-    inputs = key_inputs(fn, flags)
+def flags_for(fn: ca.Function) -> str:
+    """The compiler flags of ``fn``: `DEFAULT_FLAGS`, or `LARGE_FLAGS` above `LARGE_FUNCTION` instructions."""
+    try:
+        n = fn.n_instructions()
+    except RuntimeError:  # not an SX or MX function (an external one): nothing to size
+        return DEFAULT_FLAGS
+    return LARGE_FLAGS if n > LARGE_FUNCTION else DEFAULT_FLAGS
+
+
+def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: str | None = None) -> Path:
+    """The verified shared library of ``fn`` (built unless cached); its symbol is ``fn.name()``.
+    ``flags``: the compiler flags, by default `flags_for` ``fn``."""
+    inputs = key_inputs(fn, flags_for(fn) if flags is None else flags)
     return _built([fn], _cache(cache_dir) / f"{fn.name()}_{_key_of(inputs)}.so", inputs)
 
 
-def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str = DEFAULT_FLAGS) -> ca.Function:
+def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str | None = None) -> ca.Function:
     """Return ``fn`` as an external compiled function, building it unless a verified library is cached."""
     return _load(fn.name(), compiled_path(fn, cache_dir, flags))
 

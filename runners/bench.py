@@ -308,9 +308,16 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
         lines.append(f"slope {lab}: {slope:.3f} (all N), {loglog_slope(pts, 100):.3f} (N >= 100): {verdict}")
     if solo:
         lines += ["", "## Solo tasks (IDDP, constrained variational integrator)", "",
-                  "| task | dt | status | iterations | time per iteration [ms] | time to solution [s] |", "|---|---|---|---|---|---|"]
+                  "Compiled (the default: C at `-O0` above 100 000 instructions, `problems/codegen.py`) and in "
+                  "CasADi's virtual machine (`compile: false`). Build: the first run's code generation and "
+                  "compilation (0 when this machine's cache had the libraries), not part of the solve time.", "",
+                  "| task | dt | path | build [s] | status | iterations | time per iteration [ms] | time to solution [s] |",
+                  "|---|---|---|---|---|---|---|---|"]
         for s in solo:
-            lines.append(f"| {s['problem']} | {s['dt']} | {s['status']} | {s['iterations']} | {ms(s['per_iter_s'])} | {s['solve_s']:.3f} |")
+            path = "compiled" if s.get("compiled", False) else "VM"
+            build = f"{s['build_s']:.1f}" if "build_s" in s else "—"
+            lines.append(f"| {s['problem']} | {s['dt']} | {path} | {build} | {s['status']} | {s['iterations']} | "
+                         f"{ms(s['per_iter_s'])} | {s['solve_s']:.3f} |")
     lines += ["", "## Performance profile", "",
               f"Fraction of the {prof['n_instances']} instances (every solver run on them) solved — success: "
               "converged *and* hard constraints met to the task tolerance — within τ × the best time "
@@ -329,8 +336,9 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
         for n in sorted(n for (la, n) in ratio_at if la == lab and isinstance(n, int)):
             lines.append(f"per-iteration ratio {name} / Crocoddyl-FDDP-Euler at N={n}: {ratio_at[(lab, n)]:.3f}")
             lines.append("")
-    for s in solo or []:
-        lines.append(f"{s['problem']} ms per iteration: {s['per_iter_s'] * 1e3:.3f}")
+    for s in solo or []:  # the default (compiled) path under the plain key; the VM path named
+        suffix = "" if s.get("compiled", False) else " (CasADi VM)"
+        lines.append(f"{s['problem']} ms per iteration{suffix}: {s['per_iter_s'] * 1e3:.3f}")
         lines.append("")
     lines += ["Figures: " + ", ".join(f"`{fig_dir}/{f}`" for f in files), ""]
     return "\n".join(lines)
@@ -388,17 +396,32 @@ def main(argv: list[str] | None = None) -> int:
     scal = scaling(cfg, entries, Ns, log)
     solo = []
     for s in cfg.get("solo", []):
-        spec = problem(s["problem"])
-        iddp = plugin("solver", "iddp", {"compile": False})
-        m = measure(iddp, spec, plugin("integrator", s["integrator"]), s["dt"])
-        solo.append({**s, **m})
-        log(f"solo {s['problem']}: {m['status']} in {m['iterations']} iterations")
+        solo += solo_rows(s, log)
     elapsed = time.perf_counter() - t0
     args.raw.parent.mkdir(parents=True, exist_ok=True)
     args.raw.write_text(json.dumps({"cfg": cfg, "rows": rows, "scaling": scal, "solo": solo, "elapsed_s": elapsed,
                                     "date": datetime.now(timezone.utc).isoformat(timespec="seconds")}, indent=1))
     log(f"raw measurements -> {args.raw}")
     return write_report(cfg, rows, scal, solo, elapsed, args)
+
+
+def solo_rows(s: dict, log) -> list[dict]:
+    """IDDP on one Solo task, compiled (the default) and in CasADi's virtual machine: each path's first run
+    (its build, `problems.codegen.COMPILE_LOG`, 0 when the libraries were cached) and then a timed one."""
+    from problems import codegen
+
+    spec, integrator = problem(s["problem"]), plugin("integrator", s["integrator"])
+    out = []
+    for compiled in (True, False):
+        iddp = plugin("solver", "iddp", {"compile": compiled})
+        built = sum(codegen.COMPILE_LOG.values())
+        measure(iddp, spec, integrator, s["dt"])  # builds (or loads) the libraries: untimed by `measure`
+        build_s = sum(codegen.COMPILE_LOG.values()) - built
+        m = measure(iddp, spec, integrator, s["dt"])
+        out.append({**s, **m, "compiled": compiled, "build_s": build_s})
+        log(f"solo {s['problem']} ({'compiled' if compiled else 'VM'}): {m['status']} in {m['iterations']} "
+            f"iterations, {m['per_iter_s'] * 1e3:.1f} ms per iteration, build {build_s:.1f} s")
+    return out
 
 
 def write_report(cfg: dict, rows: list[dict], scal: dict, solo: list[dict], elapsed: float, args,

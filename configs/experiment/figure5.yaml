@@ -9,7 +9,8 @@ defaults:
 verbose: false
 replay: mujoco   # the Solo replay in MuJoCo (feet on the ground: foot slip) for the report
 solver:
-  compile: false  # Solo-12's derivatives take ~2 min to compile for a ~6 s solve in the CasADi VM
+  compile: false  # the CasADi VM: compiled (Solo-12's derivatives are built at -O0 in 30-50 s) measured 0.8-2.3x
+                  # the VM's speed on this VM, with the machine's load (paper/PROTOCOL.md, Code generation)
 
 hydra:
   sweeper:

@@ -1,7 +1,9 @@
 # Implicit DDP (paper §II). Defaults documented in solvers/iddp.py:IDDPOptions.
 _target_: solvers.iddp.IDDP
-compile: true         # generate C for the stage functions, gcc -O1, cached in ~/.cache/iddp-bench (IDDP_BENCH_CACHE);
-                      # first use per robot+integrator+task costs 5-15 s (UR5), ~2 min (Solo): use false for one-off Solo runs
+compile: true         # generate C for the stage functions, cached in ~/.cache/iddp-bench (IDDP_BENCH_CACHE); gcc -O1, or -O0
+                      # above 100 000 instructions (problems/codegen.py). First use per robot+integrator+task costs 5-15 s
+                      # (UR5), 30-50 s (Solo, -O0; then 0.8-2.3x the speed of false, CasADi's virtual machine, which the
+                      # Solo experiments use); each build is printed as [codegen]
 max_iter: 500
 tol_primal: 1.0e-8    # eta*: ||c||_inf, dynamics included
 tol_dual: 1.0e-6      # eps*: ||grad L||_inf
