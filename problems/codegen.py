@@ -43,8 +43,9 @@ COMPILE_LOG: dict[str, float] = {}
 DEFAULT_FLAGS = "-O1"
 #: functions with more SX instructions than this are compiled at ``LARGE_FLAGS``: gcc's time at -O1 grows
 #: faster than the function (Solo-8's exact stage derivatives, 234 744 instructions: 77 s at -O1, 18 s at
-#: -O0, and -O0 evaluates them 3x faster than CasADi's virtual machine); the UR5's (37 503) stay at -O1
-LARGE_FUNCTION = 100_000
+#: -O0, and -O0 evaluates them faster than CasADi's virtual machine); the UR5's stay at -O1, its largest in use
+#: too (RK4's Gauss-Newton derivatives for DDP, 113 435 instructions), which runs faster there
+LARGE_FUNCTION = 200_000
 LARGE_FLAGS = "-O0"
 COMPILER = "gcc"
 #: version of the sidecar layout (a change rebuilds every library)

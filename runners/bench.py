@@ -308,7 +308,7 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
         lines.append(f"slope {lab}: {slope:.3f} (all N), {loglog_slope(pts, 100):.3f} (N >= 100): {verdict}")
     if solo:
         lines += ["", "## Solo tasks (IDDP, constrained variational integrator)", "",
-                  "Compiled (the default: C at `-O0` above 100 000 instructions, `problems/codegen.py`) and in "
+                  "Compiled (the default: C at `-O0` above 200 000 instructions, `problems/codegen.py`) and in "
                   "CasADi's virtual machine (`compile: false`). Build: the first run's code generation and "
                   "compilation (0 when this machine's cache had the libraries), not part of the solve time.", "",
                   "| task | dt | path | build [s] | status | iterations | time per iteration [ms] | time to solution [s] |",

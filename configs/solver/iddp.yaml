@@ -1,7 +1,7 @@
 # Implicit DDP (paper §II). Defaults documented in solvers/iddp.py:IDDPOptions.
 _target_: solvers.iddp.IDDP
 compile: true         # generate C for the stage functions, cached in ~/.cache/iddp-bench (IDDP_BENCH_CACHE); gcc -O1, or -O0
-                      # above 100 000 instructions (problems/codegen.py). First use per robot+integrator+task costs 5-15 s
+                      # above 200 000 instructions (problems/codegen.py). First use per robot+integrator+task costs 5-15 s
                       # (UR5), 30-50 s (Solo, -O0; then 0.8-2.3x the speed of false, CasADi's virtual machine, which the
                       # Solo experiments use); each build is printed as [codegen]
 max_iter: 500
