@@ -79,11 +79,8 @@ def _traced_once(*arg_names: str) -> Callable:
         @functools.wraps(algorithm)
         def traced(self, *args):
             sizes = [self.nq if n == "q" else self.nv for n in arg_names]
-            fn = self._traced.get(algorithm.__name__)
-            if fn is None:
-                syms = [ca.SX.sym(n, k) for n, k in zip(arg_names, sizes)]
-                fn = ca.Function(algorithm.__name__, syms, [algorithm(self, *syms)])
-                self._traced[algorithm.__name__] = fn
+            fn = self._trace(algorithm.__name__, [ca.SX.sym(n, k) for n, k in zip(arg_names, sizes)],
+                             lambda *syms: [algorithm(self, *syms)])
             return fn(*[_as_sx(a, k, n) for a, k, n in zip(args, sizes, arg_names)])
         return traced
     return decorate
@@ -539,6 +536,13 @@ class SymbolicDynamics:
         return ca.vertcat(*out)
 
     # ------------------------------------------------------------- kinematics
+    def _trace(self, key: str, syms: list[ca.SX], build) -> ca.Function:
+        """The function ``key`` of ``syms`` -> ``build(*syms)``, traced on first use and kept (`_traced_once`)."""
+        fn = self._traced.get(key)
+        if fn is None:
+            fn = self._traced[key] = ca.Function(key, syms, build(*syms))
+        return fn
+
     def joint_placements(self, q: ArrayLike) -> list[Placement]:
         """World placements oMi (R, p) of joints 1..njoints-1."""
         return self._world_placements(_as_sx(q, self.nq, "q"))[1:]
@@ -546,12 +550,9 @@ class SymbolicDynamics:
     def frame_placement(self, q: ArrayLike, frame_id: int) -> Placement:
         """(R, p) == data.oMf[frame_id] after updateFramePlacements; traced once per frame, like the
         `_traced_once` algorithms (a transcription places the waypoint frames three times, ~7 ms each on the UR5)."""
-        key = f"frame_placement_{int(frame_id)}"
-        fn = self._traced.get(key)
-        if fn is None:
-            qs = ca.SX.sym("q", self.nq)
-            fn = ca.Function(key, [qs], list(self._frame_placement(qs, int(frame_id))))
-            self._traced[key] = fn
+        fid = int(frame_id)
+        fn = self._trace(f"frame_placement_{fid}", [ca.SX.sym("q", self.nq)],
+                         lambda qs: list(self._frame_placement(qs, fid)))
         R, p = fn(_as_sx(q, self.nq, "q"))
         return R, p
 
