@@ -65,11 +65,15 @@ class PhaseClock:
 
 
 def measure(solver, spec, integrator, dt: float) -> dict:
-    """One solve: status, iterations, solve time (the harness's), time per iteration, IDDP's phase times."""
+    """One solve: status, iterations, solve time (the harness's), time per iteration; for IDDP also a second,
+    clocked solve for the phase breakdown. The clock runs IDDP's Python loop (the compiled loop,
+    `solver.loop: compiled`, has no stopwatch inside): its phases and its own time per iteration
+    (``python_per_iter_s``) describe that loop, the timed solve is the default one."""
     from runners.metrics import evaluate
 
-    if hasattr(solver, "phase_clock"):
-        solver.phase_clock = PhaseClock()
+    clocked = hasattr(solver, "phase_clock")
+    if clocked:
+        solver.phase_clock = None
     res = solver.solve_problem(spec, integrator, dt)
     solve_s = float(res.timings.get("solve", math.nan))
     it = max(int(res.iterations), 1)
@@ -77,10 +81,16 @@ def measure(solver, spec, integrator, dt: float) -> dict:
         success = bool(evaluate(spec, integrator, dt, res)["success"])
     except Exception:  # noqa: BLE001 — an unevaluable result is simply not a success
         success = False
-    return {"status": res.status, "success": success, "iterations": int(res.iterations), "solve_s": solve_s,
-            "per_iter_s": solve_s / it,
-            "phases": {k: v / it for k, v in getattr(solver, "phase_clock", None).totals.items() if k in PHASES}
-            if getattr(solver, "phase_clock", None) is not None else {}}
+    out = {"status": res.status, "success": success, "iterations": int(res.iterations), "solve_s": solve_s,
+           "per_iter_s": solve_s / it, "phases": {}}
+    if clocked:
+        solver.phase_clock = clock = PhaseClock()
+        again = solver.solve_problem(spec, integrator, dt)
+        solver.phase_clock = None
+        n = max(int(again.iterations), 1)
+        out["phases"] = {k: v / n for k, v in clock.totals.items() if k in PHASES}
+        out["python_per_iter_s"] = float(again.timings.get("solve", math.nan)) / n
+    return out
 
 
 def run_grid(cfg: dict, entries: dict, log) -> list[dict]:
@@ -121,7 +131,8 @@ def per_instance(rows: list[dict]) -> dict:
     for key, rs in groups.items():
         out[key] = {"per_iter_s": median([r["per_iter_s"] for r in rs]), "solve_s": median([r["solve_s"] for r in rs]),
                     "iterations": rs[0]["iterations"], "success": rs[0]["success"], "status": rs[0]["status"],
-                    "phases": {p: median([r["phases"].get(p, math.nan) for r in rs]) for p in PHASES}}
+                    "phases": {p: median([r["phases"].get(p, math.nan) for r in rs]) for p in PHASES},
+                    "python_per_iter_s": median([r.get("python_per_iter_s", math.nan) for r in rs])}
     return out
 
 
@@ -280,17 +291,24 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
         lines.append(f"| {lab} | {median([v['solve_s'] for v in vs]):.4f} | {median([v['iterations'] for v in vs]):.0f} | "
                      f"{sum(v['success'] for v in vs)}/{len(vs)} | {sum(v['status'] == 'converged' for v in vs)}/{len(vs)} |")
     lines += ["", "## IDDP iteration breakdown [ms per iteration] (median over instances)", "",
-              "| entry | N | derivatives | backward pass | linear rollout | line search | other | total |",
-              "|---|---|---|---|---|---|---|---|"]
+              "Phases are clocked in IDDP's Python loop (`solver.loop: python`, a second solve of each instance); "
+              "the compiled loop (`solver.loop: compiled`, the default where its options allow, "
+              "`solvers/iddp_loop.py`) runs the same steps in one numba call, with no clock inside: its time per "
+              "iteration is the last column, the one the tables above use.", "",
+              "| entry | N | derivatives | backward pass | linear rollout | line search | other | total, Python loop "
+              "| default loop |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for lab in labels:
         if not lab.startswith("iddp"):
             continue
         for dt in dts:
             vs = [v for (la, d, _), v in inst.items() if la == lab and d == dt]
             ph = {p: median([v["phases"].get(p, math.nan) for v in vs]) for p in PHASES}
-            tot = median([v["per_iter_s"] for v in vs])
+            tot = median([v.get("python_per_iter_s", math.nan) for v in vs])
             other = tot - sum(x for x in ph.values() if math.isfinite(x))
-            lines.append(f"| {lab} | {steps[dt]} | " + " | ".join(ms(ph[p]) for p in PHASES) + f" | {ms(other)} | {ms(tot)} |")
+            default = median([v["per_iter_s"] for v in vs])
+            lines.append(f"| {lab} | {steps[dt]} | " + " | ".join(ms(ph[p]) for p in PHASES)
+                         + f" | {ms(other)} | {ms(tot)} | {ms(default)} |")
     first = next(iter(scal.values()))
     lines += ["", f"## Scaling with N (UR5 seed 0, T = {T:g} s) [ms per iteration]", "", "| solver | " + " | ".join(
         f"N = {n}" for n, _ in first) + " | log-log slope, all N | slope, N ≥ 100 | fixed + per-stage cost (relative fit) |",

@@ -29,6 +29,7 @@ from solvers.base import Problem, Solver, SolverOptions
 from solvers.box_rows import BoxRows, PredictedPieces
 from solvers.bcl import bcl_initial, bcl_update
 from solvers import iddp_kernels as kernels
+from solvers import iddp_loop
 from solvers.result import Result
 
 
@@ -63,6 +64,7 @@ class IDDPOptions(SolverOptions):
     alpha_min: float = 1e-6  #: smallest step tried before the line search is declared failed
     exact_hessian: bool = True  #: λ·F'' terms in Q (eq. 9); False = Gauss–Newton
     backend: str = "numba"  #: "numba": compiled kernels and fused OCP evaluations; "numpy": the straightforward reference
+    loop: str = "compiled"  #: "compiled": the whole solve in one numba call when the options allow it (solvers/iddp_loop.py; same iterates); "python": always the Python loop
     hessian_multipliers: str = "current"  #: λ in λ·F'': "current" (eq. 9) or "estimate" (λᵏ + μc)
     rollout: str = "linear"  #: "linear" (eq. 13, the paper's) or "nonlinear" (F = 0 solved by Newton along the feedback policy)
     mu_dynamics_factor: float = 1.0  #: penalty of the dynamics rows μ_dyn = factor·μ (1: one μ for all rows, as the paper)
@@ -85,6 +87,8 @@ class IDDPOptions(SolverOptions):
             raise ValueError(f"solver.rho_update must be 'always' or 'unit_ratio', got {self.rho_update!r}")
         if self.merit not in ("al", "pdal"):
             raise ValueError(f"solver.merit must be 'al' or 'pdal', got {self.merit!r}")
+        if self.loop not in ("compiled", "python"):
+            raise ValueError(f"solver.loop must be 'compiled' or 'python', got {self.loop!r}")
         if self.backend not in _BACKENDS:
             raise ValueError(f"solver.backend must be one of {sorted(_BACKENDS)}, got {self.backend!r}")
         if self.multiplier_update not in ("newton", "primal"):
@@ -373,6 +377,8 @@ _BACKENDS = {"numpy": ReferenceBackend, "numba": CompiledBackend}
 def warm_up(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions) -> None:
     """Build (or load the compiled) evaluation functions and load the numba kernels from their
     disk cache, once, before a solve is timed: one pass of every call an iteration makes."""
+    if opt.loop == "compiled" and iddp_loop.unsupported(ocp, opt) is None:
+        iddp_loop.compiled_loop(ocp, opt.exact_hessian).run(xs, us, replace(opt, max_iter=0))  # numba's load, once
     be = _BACKENDS[opt.backend](ocp, opt)
     lams, lamT = np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT)
     d = be.derivatives(xs, us, lams, lamT)
@@ -404,6 +410,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     if xs.shape != (N + 1, ocp.space.nx) or us.shape != (N, ocp.nu):
         raise ValueError(f"initial guess shapes {xs.shape}, {us.shape} do not match N={N}, "
                          f"nx={ocp.space.nx}, nu={ocp.nu}")
+    if opt.loop == "compiled" and iddp_loop.unsupported(ocp, opt, clock) is None:
+        return solve_compiled(ocp, xs, us, opt, callback)
     be = _BACKENDS[opt.backend](ocp, opt)
     lams, lamT = np.zeros((N, nc)), np.zeros(nT)
     lam_k, lamT_k = lams.copy(), lamT.copy()
@@ -567,6 +575,27 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         lams[:, :nd] *= s_dyn  # λ of the task rows = s·λ of the scaled rows
     return Result(status=status, xs=xs, us=us, iterations=len(trace) - 1, trace=trace, lams=lams, lamT=lamT,
                   timings=dict(getattr(clock, "totals", {})), K=K_last, message=message, solver="iddp")
+
+
+def solve_compiled(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions,
+                   callback: Callable[[dict], None] | None = None) -> Result:
+    """`solve` in one numba call (solvers/iddp_loop.py): the same iterates, trace and result; ``callback``
+    gets each iteration's entry after the solve, in order."""
+    code, n, rows, xs, us, lams, lamT, K, final = iddp_loop.compiled_loop(ocp, opt.exact_hessian).run(xs, us, opt)
+    if code == iddp_loop.C_FAILED:
+        raise RuntimeError(f"a compiled CasADi function of the OCP returned an error at iteration {n}")
+    trace = [dict(iter=i, **dict(zip(iddp_loop.TRACE_KEYS, map(float, row)))) for i, row in enumerate(rows)]
+    if callback is not None:
+        for entry in trace:
+            callback(entry)
+    status, message = {iddp_loop.CONVERGED: ("converged", ""), iddp_loop.MAX_ITER: ("max_iter", ""),
+                       iddp_loop.NON_FINITE: ("diverged", f"non-finite residuals at iteration {n}"),
+                       iddp_loop.RHO_EXCEEDED: ("diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {n}")}[code]
+    trace.append(dict(iter=len(trace), primal_residual=final["primal_residual"], dual_residual=final["dual_residual"],
+                      mu=final["mu"], rho=final["rho"], alpha=float("nan"), merit=float("nan"), cost=final["cost"],
+                      omega=final["omega"], eta=final["eta"]))
+    return Result(status=status, xs=xs, us=us, iterations=len(trace) - 1, trace=trace, lams=lams, lamT=lamT,
+                  timings={}, K=K, message=message, solver="iddp")
 
 
 class _NoClock:

@@ -24,6 +24,9 @@ exact_hessian: true   # lambda . F'' terms (eq. 9); false = Gauss-Newton
 merit: al             # al (eq. 23) | pdal (primal-dual AL)
 hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)
 backend: numba        # numba (compiled kernels + fused CasADi calls) | numpy (the straightforward reference; same iterates)
+loop: compiled        # compiled: the whole solve in one numba call that calls the compiled stage functions (solvers/iddp_loop.py;
+                      # the Python loop's iterates bit for bit), used when compile, backend numba, the linear rollout and no
+                      # limits, row scalings, estimated multipliers or verbose printing; otherwise, and with python, the Python loop
 rollout: linear       # linear (eq. 13, the paper's) | nonlinear (feasible: F = 0 solved along the policy; solver=iddp_feasible)
 multiplier_update: newton   # newton (lambda + alpha dlambda, eq. 13) | primal (path rows: lambda^k + mu c)
 mu_dynamics_factor: 1.0     # the dynamics rows' penalty is mu_dynamics_factor x mu (1: one mu for all rows, the paper)

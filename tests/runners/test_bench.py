@@ -21,7 +21,7 @@ def _row(label, dt, seed, per_iter, success=True):
     return {"label": label, "dt": dt, "N": round(1 / dt), "seed": seed, "rep": 0, "status": "converged",
             "success": success, "iterations": 10, "solve_s": 10 * per_iter, "per_iter_s": per_iter,
             "phases": {"derivatives": per_iter / 2, "backward_pass": per_iter / 4, "linear_rollout": 0.0,
-                       "line_search": per_iter / 8}}
+                       "line_search": per_iter / 8}, "python_per_iter_s": 1.25 * per_iter}
 
 
 def test_report_only_regenerates_bench_md_from_raw_measurements(tmp_path):
@@ -46,6 +46,8 @@ def test_report_only_regenerates_bench_md_from_raw_measurements(tmp_path):
     slope = bench.loglog_slope([tuple(p) for p in scal["iddp_euler"]])
     assert f"slope iddp_euler: {slope:.3f} (all N)" in text and ("NOT linear" in text) == (abs(slope - 1) > 0.1)
     assert "| croco_fddp_euler | 0.0" in text and "| 0/4 | 4/4 |" in text
+    # the breakdown: phases and total of the Python loop ("other" = total − phases), then the default loop's time
+    assert "| iddp_euler | 100 | 1.200 | 0.600 | 0.000 | 0.300 | 0.900 | 3.000 | 2.400 |" in text
     assert (figs / "bench_scaling.png").exists() and (figs / "bench_profile.png").exists()
     assert math.isfinite(slope)
 

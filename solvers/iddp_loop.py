@@ -1,0 +1,331 @@
+"""IDDP's whole solve loop in one compiled call (``solver.loop: compiled``).
+
+`solvers.iddp.solve` runs each iteration as a sequence of calls from Python: the fused
+derivative evaluation (CasADi), the numba backward pass and rollout, the line-search trials
+(CasADi), the residual and merit kernels, the BCL bookkeeping. At small N that sequence
+costs more than the work: about 0.1 ms of an iteration at N = 10 is the Python between the
+calls (`make bench`'s breakdown). Here the same iteration runs inside one numba function,
+which calls the OCP's compiled one-stage C functions (the ones the fused evaluators map
+over) directly through their addresses, stage by stage, and the same numba kernels
+(`solvers/iddp_kernels.py`) on the same arrays, in the same order. The iterates are those
+of the Python loop bit for bit (tested); only the trace's ``cost`` entry is summed in another
+order (it is a read-out, no decision uses it).
+
+It covers the paper's method and the options that do not change the loop's structure:
+linear rollout (eq. 13), AL or PDAL merit, either ρ rule, exact or Gauss–Newton Hessian, any
+integrator and state manifold, compiled stage functions (``compile: true``). Everything else
+(box rows, the feasible rollout, row scalings, estimated Hessian multipliers, the NumPy
+backend, a phase clock, verbose printing) runs the Python loop (`unsupported` says why).
+A callback gets every iteration's entry after the solve, in order.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+
+import numpy as np
+import numba.experimental.function_type  # noqa: F401 — registers the typing of function addresses
+from numba import njit, types
+from numba.core.types.function_type import WrapperAddressProtocol
+
+from problems import codegen
+from problems.ocp import OCP
+from solvers import iddp_kernels as kernels
+
+#: ``int f(const double** arg, double** res, casadi_int* iw, double* w, int mem)``, CasADi's generated C
+#: signature, with every pointer as an address (the same registers on x86-64 and aarch64)
+CASADI_SIGNATURE = types.int32(types.uintp, types.uintp, types.uintp, types.uintp, types.int32)
+
+#: trace columns, in the order the loop writes them
+TRACE_KEYS = ("primal_residual", "dual_residual", "prox_residual", "mu", "rho", "alpha", "merit", "cost", "omega",
+              "eta")
+#: loop exit codes
+MAX_ITER, CONVERGED, NON_FINITE, RHO_EXCEEDED, C_FAILED = 0, 1, 2, 3, 4
+
+
+class CFunction(WrapperAddressProtocol):
+    """A compiled CasADi function as numba sees it: its address and signature (the library stays loaded)."""
+
+    def __init__(self, library, name: str):
+        self.library, self.name = library, name
+        self._address = ctypes.cast(getattr(library, name), ctypes.c_void_p).value
+
+    def __wrapper_address__(self) -> int:
+        return self._address
+
+    def signature(self):
+        return CASADI_SIGNATURE
+
+
+def unsupported(ocp: OCP, opt, clock=None) -> str | None:
+    """Why ``solver.loop: compiled`` runs the Python loop for this solve; None when it does not."""
+    checks = (
+        (not ocp.compile, "compile: false (no C functions to call)"),
+        (opt.backend != "numba", f"backend: {opt.backend}"),
+        (ocp.n_inequality > 0, "box rows (limits)"),
+        (opt.rollout != "linear", f"rollout: {opt.rollout}"),
+        (opt.mu_dynamics_factor != 1.0, "mu_dynamics_factor != 1"),
+        (opt.dynamics_row_scaling != "none", f"dynamics_row_scaling: {opt.dynamics_row_scaling}"),
+        (opt.hessian_multipliers != "current", f"hessian_multipliers: {opt.hessian_multipliers}"),
+        (opt.multiplier_update != "newton", f"multiplier_update: {opt.multiplier_update}"),
+        (opt.verbose, "verbose: true (prints while it iterates)"),
+        (clock is not None, "a phase clock (make bench's breakdown)"),
+    )
+    return next((why for cond, why in checks if cond), None)
+
+
+class CompiledLoop:
+    """The C functions and every buffer of the compiled loop for one OCP and Hessian variant
+    (built once, kept in ``ocp.evaluators``)."""
+
+    def __init__(self, ocp: OCP, exact_hessian: bool):
+        sp, N = ocp.space, ocp.N
+        nx, ndx, nu, nc, nT = sp.nx, sp.ndx, ocp.nu, ocp.nc, ocp.nT
+        stage_der, term_der = ocp.batched_derivatives.one_stage(exact_hessian)
+        vals = ocp.batched_values
+        fns = {"stage_der": stage_der, "term_der": term_der, "stage_val": vals.stage_fn, "term_val": vals.term_fn}
+        paths = {k: ocp.libraries[f.name()] for k, f in fns.items()}
+        for key, fn in (("integrate", sp.integrate_fn), ("difference", sp.difference_fn)):
+            paths[key] = codegen.compiled_path(fn, ocp.cache_dir)
+            fns[key] = codegen._load(fn.name(), paths[key])
+        self._libraries = {str(p): ctypes.CDLL(str(p)) for p in set(paths.values())}
+        self.fns = tuple(CFunction(self._libraries[str(paths[k])], fns[k].name())
+                         for k in ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"))
+        # one set of pointer and work arrays serves every function (they are called one after another)
+        self.argp = np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp)
+        self.resp = np.zeros(max(f.sz_res() for f in fns.values()), np.uintp)
+        self.iw = np.zeros(max(1, max(f.sz_iw() for f in fns.values())), np.int64)
+        self.w = np.zeros(max(1, max(f.sz_w() for f in fns.values())))
+        nz = 2 * ndx + nu
+        e = np.empty
+        self.problem = (np.ascontiguousarray(ocp.stage_params, float), np.ascontiguousarray(ocp.terminal_params, float),
+                        np.ascontiguousarray(ocp.x0, float))
+        # derivatives (eq. 9): ℓ, ℓ_x, ℓ_u, c, C_x, C_u, C_y, H per stage; the terminal blob [h, h_x, c_N, C_N, h_xx]
+        blob = e(1 + ndx + nT + nT * ndx + ndx * ndx)
+        _, hx, cT, CT, hxx = np.split(blob, np.cumsum([1, ndx, nT, nT * ndx]))
+        self.derivs = (e(N), e((N, ndx)), e((N, nu)), e((N, nc)), e((N, nc, ndx)), e((N, nc, nu)), e((N, nc, ndx)),
+                       e((N, nz, nz)), blob, hx, cT, CT.reshape(nT, ndx), hxx.reshape(ndx, ndx))
+        self.gains = (e((N, nu)), e((N, nu, ndx)), e((N, ndx)), e((N, ndx, ndx)), e((N, nc)), e((N, nc, ndx)),
+                      e(nT), e((nT, ndx)))
+        self.step = (e((N + 1, ndx)), e((N, nu)), e((N, nc)), e(nT))
+        # a trial point and its values: x_t, u_t, [ℓ; c] per stage, ℓ and c apart, [h; c_N], c_N, α·δx_t
+        self.trial = (e((N + 1, nx)), e((N, nu)), e((N, 1 + nc)), e(N), e((N, nc)), e(1 + nT), e(nT), e(ndx))
+        self.shape = (N, nx, ndx, nu, nc, nT)
+
+    def run(self, xs, us, opt):
+        """Solve from ``(xs, us)`` with zero multipliers: ``(code, iterations, trace, xs, us, λ, λ_N, K, final)``."""
+        N, nx, ndx, nu, nc, nT = self.shape
+        xs, us = np.array(xs, float), np.array(us, float)
+        lams, lamT, lam_k, lamT_k = np.zeros((N, nc)), np.zeros(nT), np.zeros((N, nc)), np.zeros(nT)
+        dx0 = np.empty(ndx)
+        K_last = np.empty((N, nu, ndx))
+        trace = np.full((opt.max_iter + 1, len(TRACE_KEYS)), np.nan)
+        reals = np.array([opt.tol_primal, opt.tol_dual, opt.mu_init, opt.mu_factor, opt.mu_max, opt.eta0, opt.omega0,
+                          opt.bcl_alpha, opt.bcl_beta, opt.rho_init, opt.rho_min, opt.rho_max, opt.rho_increase,
+                          opt.rho_decrease, opt.rho_ratio_low, opt.rho_ratio_high, opt.armijo_c1, opt.ls_beta,
+                          opt.alpha_min])
+        flags = np.array([opt.max_iter, opt.merit == "pdal", opt.rho_update == "unit_ratio"], np.int64)
+        out = solve_loop(*self.fns, self.argp, self.resp, self.iw, self.w, *self.problem, xs, us, lams, lamT, lam_k,
+                         lamT_k, dx0, K_last, *self.derivs, *self.gains, *self.step, *self.trial, reals, flags, trace)
+        code, n_iter, accepted = int(out[0]), int(out[1]), bool(out[2])
+        final = dict(zip(("primal_residual", "dual_residual", "mu", "rho", "cost", "omega", "eta"), out[3:]))
+        return code, n_iter, trace[:n_iter], xs, us, lams, lamT, (K_last if accepted else None), final
+
+
+def compiled_loop(ocp: OCP, exact_hessian: bool) -> CompiledLoop:
+    """The OCP's `CompiledLoop` (built once per OCP and Hessian variant, kept in ``ocp.evaluators``)."""
+    key = ("compiled_loop", bool(exact_hessian))
+    if key not in ocp.evaluators:
+        ocp.evaluators[key] = CompiledLoop(ocp, bool(exact_hessian))
+    return ocp.evaluators[key]
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# the loop (numba). Every comparison and min/max below is written the way `solvers/iddp.py` evaluates it in
+# Python (``max(a, b)`` keeps ``a`` unless ``b > a``), so that the two loops take the same branches.
+
+@njit(cache=True, inline="always")
+def _call(fn, argp, resp, iw, w) -> bool:
+    return fn(argp.ctypes.data, resp.ctypes.data, iw.ctypes.data, w.ctypes.data, np.int32(0)) == 0
+
+
+@njit(cache=True, inline="always")
+def _pymax(a, b):
+    return b if b > a else a
+
+
+@njit(cache=True, inline="always")
+def _pymin(a, b):
+    return b if b < a else a
+
+
+@njit(cache=True)
+def _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT,
+                 costs, lx, lu, c, Cx, Cu, Cy, H, blob) -> bool:
+    """`problems/fused.py:FusedDerivatives`: the one-stage derivative function at every stage, then the terminal one."""
+    ok = True
+    for t in range(us.shape[0]):
+        argp[0], argp[1], argp[2] = xs[t].ctypes.data, us[t].ctypes.data, xs[t + 1].ctypes.data
+        argp[3], argp[4] = P[t].ctypes.data, lams[t].ctypes.data
+        resp[0], resp[1], resp[2], resp[3] = costs[t:].ctypes.data, lx[t].ctypes.data, lu[t].ctypes.data, c[t].ctypes.data
+        resp[4], resp[5], resp[6], resp[7] = Cx[t].ctypes.data, Cu[t].ctypes.data, Cy[t].ctypes.data, H[t].ctypes.data
+        ok = _call(f_sd, argp, resp, iw, w) and ok
+    argp[0], argp[1], argp[2] = xs[us.shape[0]].ctypes.data, pT.ctypes.data, lamT.ctypes.data
+    resp[0] = blob.ctypes.data
+    return _call(f_td, argp, resp, iw, w) and ok
+
+
+@njit(cache=True)
+def _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, alpha, xs, dxs, us, dus,
+           xt, ut, vals, tcosts, tc, tvals, tcT, adx) -> bool:
+    """`problems/fused.py:TrialEvaluator`: ``(xs ⊕ αδx, us + αδu)`` and its stage and terminal values."""
+    N = us.shape[0]
+    ok = True
+    for t in range(N + 1):
+        for j in range(adx.shape[0]):
+            adx[j] = alpha * dxs[t, j]
+        argp[0], argp[1], resp[0] = xs[t].ctypes.data, adx.ctypes.data, xt[t].ctypes.data
+        ok = _call(f_int, argp, resp, iw, w) and ok
+    for t in range(N):
+        for j in range(us.shape[1]):
+            ut[t, j] = us[t, j] + alpha * dus[t, j]
+    for t in range(N):
+        argp[0], argp[1], argp[2], argp[3] = xt[t].ctypes.data, ut[t].ctypes.data, xt[t + 1].ctypes.data, P[t].ctypes.data
+        resp[0] = vals[t].ctypes.data
+        ok = _call(f_sv, argp, resp, iw, w) and ok
+        tcosts[t] = vals[t, 0]
+        for i in range(tc.shape[1]):
+            tc[t, i] = vals[t, 1 + i]
+    argp[0], argp[1], resp[0] = xt[N].ctypes.data, pT.ctypes.data, tvals.ctypes.data
+    ok = _call(f_tv, argp, resp, iw, w) and ok
+    for i in range(tcT.shape[0]):
+        tcT[i] = tvals[1 + i]
+    return ok
+
+
+@njit(cache=True, inline="always")
+def _full_step_ratio(v0, unit_merit, slope):
+    """`solvers/iddp.py:full_step_ratio`."""
+    predicted = -0.5 * slope
+    if predicted <= 1e-13 * _pymax(1.0, abs(v0)):
+        return 1.0
+    return (v0 - unit_merit) / predicted
+
+
+@njit(cache=True)
+def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, x0,
+               xs, us, lams, lamT, lam_k, lamT_k, dx0, K_last,
+               costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, hxx,
+               k, K, a, A, xi, Xi, xiT, XiT,
+               dxs, dus, dlams, dlamT,
+               xt, ut, vals, tcosts, tc, tvals, tcT, adx,
+               reals, flags, trace):
+    """`solvers/iddp.py:solve` for the options `unsupported` admits; arrays are updated in place.
+    Returns ``(code, iterations, accepted, primal, dual, μ, ρ, cost, ω, η)`` (the final entry's values)."""
+    (tol_p, tol_d, mu0, mu_factor, mu_max, eta0, omega0, bcl_alpha, bcl_beta, rho, rho_min, rho_max, rho_inc,
+     rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min) = (
+        reals[0], reals[1], reals[2], reals[3], reals[4], reals[5], reals[6], reals[7], reals[8], reals[9],
+        reals[10], reals[11], reals[12], reals[13], reals[14], reals[15], reals[16], reals[17], reals[18])
+    max_iter, pd, ratio_rule = flags[0], flags[1] != 0, flags[2] != 0
+    N = us.shape[0]
+    # x̄₀ ⊖ x₀ of the guess
+    argp[0], argp[1], resp[0] = xs[0].ctypes.data, x0.ctypes.data, dx0.ctypes.data
+    if not _call(f_diff, argp, resp, iw, w):
+        return C_FAILED, 0, False, np.nan, np.nan, mu0, rho, np.nan, np.nan, np.nan
+    # BCL (solvers/bcl.py:bcl_initial)
+    mu = mu0
+    eta = _pymax(eta0 / mu0 ** bcl_alpha, tol_p)
+    omega = _pymax(omega0 / mu0, tol_d)
+    code, n_iter, accepted = MAX_ITER, 0, False
+    primal, dual, cost, prox = np.nan, np.nan, np.nan, np.nan
+    for it in range(max_iter + 1):
+        if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT,
+                            costs, lx, lu, c, Cx, Cu, Cy, H, blob):
+            code = C_FAILED
+            break
+        h = blob[0]
+        cost = h
+        for t in range(N):
+            cost += costs[t]
+        primal = kernels.primal_inf(c, cT, dx0)
+        dual = kernels.lagrangian_gradient_inf(lx, lu, Cx, Cu, Cy, hx, CT, lams, lamT)
+        if not (math.isfinite(primal) and math.isfinite(dual)):
+            code = NON_FINITE
+            break
+        if primal <= tol_p and dual <= tol_d:
+            code = CONVERGED
+            break
+        # BCL outer update when the inner (proximal) problem is solved to ω_k, eq. (19) (solvers/bcl.py:bcl_update)
+        for _ in range(20):
+            prox = kernels.prox_inf(c, cT, lams, lam_k, lamT, lamT_k, mu)
+            if _pymax(dual, prox) > omega:
+                break
+            if primal <= eta:
+                eta = _pymax(eta / mu ** bcl_beta, tol_p)
+                omega = _pymax(omega / mu, tol_d)
+                lam_k[:, :] = lams
+                lamT_k[:] = lamT
+            else:
+                mu = _pymin(mu * mu_factor, mu_max)
+                eta = _pymax(eta0 / mu ** bcl_alpha, tol_p)
+                omega = _pymax(omega0 / mu, tol_d)
+        if it == max_iter:
+            break
+        v0 = kernels.merit_value(costs, h, c, cT, lam_k, lamT_k, mu, pd, lams, lamT, lams, lamT, 0.0)
+        alpha, ratio = -1.0, 1.0
+        while rho <= rho_max:
+            if not kernels.backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k,
+                                                mu, rho, k, K, a, A, xi, Xi, xiT, XiT):
+                rho *= rho_inc
+                continue
+            kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
+            slope = kernels.merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs, dus, pd,
+                                               lams, lamT, dlams, dlamT)
+            # Armijo backtracking on the merit, eq. (23) (solvers/iddp.py:_armijo)
+            trial_alpha = 1.0
+            slack = 1e-13 * _pymax(1.0, abs(v0))
+            bound = c1 * _pymin(slope, 0.0)
+            ratio = _full_step_ratio(v0, math.inf, slope)
+            while trial_alpha >= alpha_min:
+                if not _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, trial_alpha, xs, dxs, us, dus,
+                              xt, ut, vals, tcosts, tc, tvals, tcT, adx):
+                    return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
+                val = kernels.merit_value(tcosts, tvals[0], tc, tcT, lam_k, lamT_k, mu, pd, lams, lamT, dlams, dlamT,
+                                          trial_alpha)
+                if trial_alpha == 1.0 and math.isfinite(val):
+                    ratio = _full_step_ratio(v0, val, slope)
+                if math.isfinite(val) and val <= v0 + trial_alpha * bound + slack:
+                    alpha = trial_alpha
+                    break
+                trial_alpha *= ls_beta
+            if alpha >= 0.0:
+                break
+            rho *= rho_inc
+        if alpha < 0.0:
+            code = RHO_EXCEEDED
+            n_iter = it
+            break
+        # the accepted trial point (xs ⊕ αδx, us + αδu), its x̄₀ ⊖ x₀, and λ + αδλ (eq. 13)
+        xs[:, :] = xt
+        us[:, :] = ut
+        argp[0], argp[1], resp[0] = xt[0].ctypes.data, x0.ctypes.data, dx0.ctypes.data
+        if not _call(f_diff, argp, resp, iw, w):
+            code = C_FAILED
+            break
+        for t in range(N):
+            for i in range(lams.shape[1]):
+                lams[t, i] = lams[t, i] + alpha * dlams[t, i]
+        for i in range(lamT.shape[0]):
+            lamT[i] = lamT[i] + alpha * dlamT[i]
+        K_last[:, :, :] = K
+        accepted = True
+        row = trace[it]
+        row[0], row[1], row[2], row[3], row[4] = primal, dual, prox, mu, rho
+        row[5], row[6], row[7], row[8], row[9] = alpha, v0, cost, omega, eta
+        n_iter = it + 1
+        # ρ after an accepted step (solvers/iddp.py:rho_from_ratio, or the paper's ×rho_decrease)
+        if ratio_rule and alpha < 1.0 and ratio < ratio_low:
+            rho = _pymin(rho_max, rho * rho_inc)
+        elif not ratio_rule or alpha == 1.0 or ratio > ratio_high:
+            rho = _pymax(rho_min, rho * rho_dec)
+    return code, n_iter, accepted, primal, dual, mu, rho, cost, omega, eta
