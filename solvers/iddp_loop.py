@@ -144,17 +144,17 @@ def compiled_loop(ocp: OCP, exact_hessian: bool) -> CompiledLoop:
 # the loop (numba). Every comparison and min/max below is written the way `solvers/iddp.py` evaluates it in
 # Python (``max(a, b)`` keeps ``a`` unless ``b > a``), so that the two loops take the same branches.
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _call(fn, argp, resp, iw, w) -> bool:
     return fn(argp.ctypes.data, resp.ctypes.data, iw.ctypes.data, w.ctypes.data, np.int32(0)) == 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _pymax(a, b):
     return b if b > a else a
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _pymin(a, b):
     return b if b < a else a
 
@@ -203,7 +203,7 @@ def _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, alpha, xs, dxs, us, dus,
     return ok
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _full_step_ratio(v0, unit_merit, slope):
     """`solvers/iddp.py:full_step_ratio`."""
     predicted = -0.5 * slope
