@@ -27,6 +27,7 @@ from problems.fused import fused_derivatives, trial_evaluator
 from problems.ocp import OCP, StageDerivatives
 from solvers.base import Problem, Solver, SolverOptions
 from solvers.box_rows import BoxRows, PredictedPieces
+from solvers.filter_line_search import FilterLineSearch
 from solvers.bcl import bcl_initial, bcl_update
 from solvers import iddp_kernels as kernels
 from solvers import iddp_loop
@@ -70,6 +71,10 @@ class IDDPOptions(SolverOptions):
     mu_dynamics_factor: float = 1.0  #: penalty of the dynamics rows μ_dyn = factor·μ (1: one μ for all rows, as the paper)
     multiplier_update: str = "newton"  #: inner λ after a step: "newton" (λ + αδλ, eq. 13) or "primal" (λᵏ + μc)
     dynamics_row_scaling: str = "none"  #: "none" | "jacobian": dynamics rows equilibrated by their ∂F/∂y at the first iterate (`dynamics_row_scale`)
+    line_search: str = "armijo"  #: "armijo": backtracking on the merit (eq. 23) | "filter": IPOPT's filter on (θ = ‖c‖₁, φ = f) (solvers/filter_line_search.py; linear rollout only)
+    soc_max: int = 4  #: line_search=filter: at most this many second-order corrections of a rejected full step (IPOPT's default)
+    filter_fallback: bool = True  #: line_search=filter: when the filter accepts no step, the merit's Armijo test decides and the filter restarts (in place of IPOPT's restoration phase)
+    proximal_center: str = "bcl"  #: "bcl": λᵏ and μ by the BCL rule (paper §II-C) | "every_step": λᵏ ← λ at every iteration and μ = mu_init throughout (SQP with the dual regularization 1/μ of eq. 17)
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
     print_every: int = 1
@@ -87,6 +92,14 @@ class IDDPOptions(SolverOptions):
             raise ValueError(f"solver.rho_update must be 'always' or 'unit_ratio', got {self.rho_update!r}")
         if self.merit not in ("al", "pdal"):
             raise ValueError(f"solver.merit must be 'al' or 'pdal', got {self.merit!r}")
+        if self.line_search not in ("armijo", "filter"):
+            raise ValueError(f"solver.line_search must be 'armijo' or 'filter', got {self.line_search!r}")
+        if self.line_search == "filter" and self.rollout != "linear":
+            raise ValueError("solver.line_search=filter needs solver.rollout=linear (the filter judges the linear step's trial points)")
+        if self.proximal_center not in ("bcl", "every_step"):
+            raise ValueError(f"solver.proximal_center must be 'bcl' or 'every_step', got {self.proximal_center!r}")
+        check.integer("solver.soc_max", self.soc_max, ge=0)
+        check.boolean("solver.filter_fallback", self.filter_fallback)
         if self.loop not in ("compiled", "python"):
             raise ValueError(f"solver.loop must be 'compiled' or 'python', got {self.loop!r}")
         if self.backend not in _BACKENDS:
@@ -440,6 +453,10 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     # step that changes the set is the kink's, which no ρ reduces (measured: ρ then stays high for
     # hundreds of iterations), so the ratio rule applies to equality-constrained problems only
     ratio_rule = opt.rho_update == "unit_ratio" and boxes is None
+    filt = FilterLineSearch() if opt.line_search == "filter" else None
+    if filt is not None and boxes is not None:
+        raise ValueError("solver.line_search=filter measures θ = ‖c‖₁ of equality rows: the task's limits (box rows) "
+                         "need solver.line_search=armijo")
     for it in range(opt.max_iter + 1):
         if opt.hessian_multipliers == "estimate":
             v = ocp.values(xs, us)
@@ -470,8 +487,11 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         if primal <= opt.tol_primal and dual <= opt.tol_dual:
             status = "converged"
             break
+        if opt.proximal_center == "every_step":  # the proximal centre follows the iterate: no inner problem, μ fixed
+            lam_k, lamT_k = lams.copy(), lamT.copy()
+            prox = 0.0
         # BCL outer update when the inner (proximal) problem is solved to ω_k, eq. (19)
-        for _ in range(20):
+        for _ in range(20 if opt.proximal_center == "bcl" else 0):
             if boxes is not None:  # the inner problem's box residual at the current (λᵏ, μ)
                 d.c[:, sl] = boxes.shifted(b, lam_k[:, sl], bcl.mu)
             prox = be.prox_residual(d, lams, lam_k, lamT, lamT_k, bcl.mu)
@@ -515,7 +535,22 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                     if slope_p < 0.0:  # the true merit's slope (δ = 0 pieces); else keep the first step
                         bp, (dxs, dus, dlams, dlamT), duals, slope = bp_p, step_p, duals_p, slope_p
             t0 = clock.tic()
-            if nonlinear is None:
+            if filt is not None:
+                be.set_direction(xs, dxs, us, dus)
+
+                def correct(c_soc, cT_soc, _d=d, _args=(lams, lam_k, lamT, lamT_k, bcl.mu, rho)):
+                    """Eq. (17) with other constraint values (the second-order correction)."""
+                    bp_soc = be.backward(replace(_d, c=c_soc, cT=cT_soc), *_args)
+                    return None if bp_soc is None else be.rollout(bp_soc, dx0)
+
+                alpha = filt.search(be, d, dx0, (xs, dxs, us, dus), opt.alpha_min, opt.ls_beta, opt.soc_max, correct)
+                if alpha is not None and filt.soc_step is not None:
+                    dxs, dus, dlams, dlamT = filt.soc_step
+                if alpha is None and opt.filter_fallback:  # no restoration phase: the merit decides, the filter restarts
+                    alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
+                    if alpha is not None:
+                        filt.entries.clear()
+            elif nonlinear is None:
                 be.set_direction(xs, dxs, us, dus)
                 alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             else:
@@ -531,7 +566,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                     alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             clock.toc("line_search", t0)
             if alpha is not None:
-                ratio = (be if linear_step else nonlinear).full_step_ratio  # of the step taken
+                ratio = getattr(be if linear_step else nonlinear, "full_step_ratio", 1.0)  # of the step taken
                 break
             rho *= opt.rho_increase
         if alpha is None:

@@ -11,7 +11,8 @@ over) directly through their addresses, stage by stage, and the same numba kerne
 of the Python loop bit for bit (tested); only the trace's ``cost`` entry is summed in another
 order (it is a read-out, no decision uses it).
 
-It covers the paper's method and the options that do not change the loop's structure:
+It covers the paper's method and the options that do not change the loop's structure (the filter line
+search and the every-step proximal centre of `solver=iddp_filter` are not among them):
 linear rollout (eq. 13), AL or PDAL merit, either ρ rule, exact or Gauss–Newton Hessian, any
 integrator and state manifold, compiled stage functions (``compile: true``). Everything else
 (box rows, the feasible rollout, row scalings, estimated Hessian multipliers, the NumPy
@@ -68,6 +69,8 @@ def unsupported(ocp: OCP, opt, clock=None) -> str | None:
         (opt.dynamics_row_scaling != "none", f"dynamics_row_scaling: {opt.dynamics_row_scaling}"),
         (opt.hessian_multipliers != "current", f"hessian_multipliers: {opt.hessian_multipliers}"),
         (opt.multiplier_update != "newton", f"multiplier_update: {opt.multiplier_update}"),
+        (opt.line_search != "armijo", f"line_search: {opt.line_search}"),
+        (opt.proximal_center != "bcl", f"proximal_center: {opt.proximal_center}"),
         (opt.verbose, "verbose: true (prints while it iterates)"),
         (clock is not None, "a phase clock (make bench's breakdown)"),
     )

@@ -16,6 +16,6 @@ hydra:
   sweeper:
     params:
       protocol: paper,workspace
-      method: iddp_paper_euler,iddp_paper_variational,iddp_feasible_euler,iddp_feasible_variational
+      method: iddp_paper_euler,iddp_paper_variational,iddp_feasible_euler,iddp_feasible_variational,iddp_filter_euler_inverse,iddp_filter_variational
       dt: 0.01,0.02,0.05,0.1
       seed: range(10)

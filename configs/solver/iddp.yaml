@@ -22,6 +22,12 @@ box_model: predicted  # problems with limits: the box rows' piece in eq. (17): p
 box_model_passes: 5   # box_model=predicted: at most this many extra backward passes per step
 exact_hessian: true   # lambda . F'' terms (eq. 9); false = Gauss-Newton
 merit: al             # al (eq. 23) | pdal (primal-dual AL)
+line_search: armijo   # armijo (backtracking on the merit, eq. 23) | filter (IPOPT's filter on ||c||_1 and f, linear rollout
+                      # only; solvers/filter_line_search.py; solver=iddp_filter)
+soc_max: 4            # line_search=filter: second-order corrections of a rejected full step (IPOPT's default)
+filter_fallback: true # line_search=filter: when the filter accepts no step, the merit's Armijo test decides (no restoration)
+proximal_center: bcl  # bcl (lambda^k, mu by the BCL rule, paper II-C) | every_step (lambda^k <- lambda each iteration,
+                      # mu = mu_init throughout: SQP with the dual regularization 1/mu)
 hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)
 backend: numba        # numba (compiled kernels + fused CasADi calls) | numpy (the straightforward reference; same iterates)
 loop: compiled        # compiled: the whole solve in one numba call that calls the compiled stage functions (solvers/iddp_loop.py;

@@ -12,3 +12,5 @@ multiplier_update: newton
 mu_dynamics_factor: 1.0
 merit: al
 mu_init: 10.0
+line_search: armijo
+proximal_center: bcl

@@ -97,3 +97,42 @@ def test_free_fall_matches_pinocchio_integrated_by_hand(robots, integrator, refe
         q, v = reference(robot.model, robot.data, q, v, np.zeros(2), dt)
     np.testing.assert_allclose(x, np.concatenate([q, v]), atol=1e-9)
     assert np.abs(v).max() > 1.0  # the pendulum really moved
+
+
+@pytest.mark.parametrize("name", ["double_pendulum", "ur5", "solo12"])
+def test_inverse_dynamics_euler_is_euler_in_momentum_form(robots, name):
+    """`euler_inverse`: Jacobians against finite differences; its rows vanish at Euler's step, and its velocity
+    rows are ``M(q)(φ_v − v⁺)`` (Pinocchio's CRBA and ABA) at any next state."""
+    from integrators.euler import SemiImplicitEulerInverseDynamics
+
+    robot, euler, inverse = robots(name), SemiImplicitEuler(), SemiImplicitEulerInverseDynamics()
+    spec, dt, eps = _spec(robot), 0.05, np.finfo(float).eps / 2
+    space = inverse.state_space(robot, spec)
+    F = inverse.residual(robot, spec, dt)
+    J = tangent_jacobians(space, F, robot.nu)
+    model, data = robot.model, robot.model.createData()
+    nq, nv = robot.nq, robot.nv
+    rng = np.random.default_rng(11)
+    for _ in range(2):
+        x, u = random_state(robot, rng), rng.standard_normal(robot.nu)
+        phi = np.asarray(euler.step(robot, spec, dt)(x, u)).ravel()
+        y = space.integrate(phi, 0.1 * rng.standard_normal(space.ndx))
+        _, Jx, Ju, Jy = (np.asarray(a) for a in J(x, u, y))
+        Fx, Fu, Fy = fd_jacobians(space, F, x, u, y)
+        scale = max(1.0, np.abs(Jx).max())  # the finite-difference bound of the test above
+        for got, fd in ((Jx, Fx), (Ju, Fu), (Jy, Fy)):
+            np.testing.assert_allclose(got, fd, atol=1e-6 * scale)
+        q, v, tau = x[:nq], x[nq:], robot.B @ u
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        b = pin.rnea(model, data, q, v, np.zeros(nv))
+        # every entry is a sum of O(n) chained products of terms no larger than these (RNEA's recursion over the
+        # n bodies), so its rounding error is at most a few n·u times their size: 100·n·u·scale bounds it
+        size = np.abs(M).sum(axis=1).max() * (np.abs(v).max() + np.abs(y[nq:]).max() + np.abs(phi[nq:]).max()) \
+            + dt * (np.abs(tau).max() + np.abs(b).max())
+        at_step = np.asarray(F(x, u, phi)).ravel()
+        assert np.abs(at_step).max() <= 100 * nv * eps * size
+        phi_v = v + dt * pin.aba(model, data, q, v, tau)
+        vel_rows = np.asarray(F(x, u, y)).ravel()[nv:]
+        np.testing.assert_allclose(vel_rows, M @ (phi_v - y[nq:]), rtol=0,
+                                   atol=100 * nv * eps * size * np.linalg.cond(M))

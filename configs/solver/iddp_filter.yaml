@@ -1,0 +1,23 @@
+# IDDP as a filter SQP (paper/PROTOCOL.md, "An eighth round"). The backward pass is the paper's eq. (17), the
+# rollout the paper's linear one (eq. 13, multiple shooting); what changes is how a step is accepted:
+#   proximal_center: every_step   lambda^k <- lambda at every iteration, mu fixed: no BCL inner problem; the step is
+#                                 the Newton (SQP) step of the KKT system with the dual regularization 1/mu
+#   mu_init: 1.0e+6               so 1/mu = 1e-6 (10^4: the same 10/10 on the paper protocol, 3/10 on workspace,
+#                                 Euler 100 ms; 10^8: 10/10 and 5/10)
+#   line_search: filter           IPOPT's filter on (theta = ||c||_1, phi = f), its constants and switching rule
+#                                 (solvers/filter_line_search.py)
+#   soc_max: 4                    IPOPT's second-order corrections of a rejected full step
+#   filter_fallback: true         no restoration phase: when the filter accepts no step the AL merit decides
+# The UR5 tasks are best solved with the variational integrator or euler_inverse (Euler's rows in inverse-dynamics
+# form; with euler's forward-dynamics rows the steps crawl: PROTOCOL.md).
+defaults:
+  - iddp
+  - _self_
+rollout: linear
+multiplier_update: newton
+mu_dynamics_factor: 1.0
+proximal_center: every_step
+mu_init: 1.0e+6
+line_search: filter
+soc_max: 4
+filter_fallback: true

@@ -1,0 +1,110 @@
+"""A line-search filter for IDDP's step (``solver.line_search: filter``).
+
+Wächter & Biegler, "On the implementation of an interior-point filter line-search algorithm
+for large-scale nonlinear programming", Math. Prog. 106 (2006), §2.3–2.4 (IPOPT), without
+the barrier (the UR5 tasks have no inequalities) and without the restoration phase:
+
+* the two measures are the infeasibility ``θ = ‖c‖₁`` (every stage row, the terminal rows and
+  the initial-state residual) and the objective ``φ = f``;
+* a trial point is acceptable to the filter when it is not dominated by any entry and
+  ``θ ≤ θ_max``; it is accepted when it also decreases θ or φ enough with respect to the
+  current iterate (``θ ≤ (1 − γ_θ)θ_k`` or ``φ ≤ φ_k − γ_φ θ_k``), or, when the current
+  iterate is nearly feasible (``θ_k ≤ θ_min``) and the step is a descent direction of φ that
+  dominates the infeasibility (the switching condition), when φ satisfies Armijo's test;
+* an entry ``((1 − γ_θ)θ_k, φ_k − γ_φ θ_k)`` is added after every step accepted by the first
+  rule (an h-type step);
+* a rejected full step that did not reduce θ gets up to ``soc_max`` second-order corrections:
+  the same KKT system (eq. 17) with the constraint values ``c_k + c(x_k + d)`` (§2.4).
+
+The constants are IPOPT's defaults. What replaces the restoration phase is the caller's
+(`solvers/iddp.py`): when no step length is accepted, ``filter_fallback`` lets the AL merit's
+Armijo test decide and empties the filter.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+
+class FilterLineSearch:
+    """The filter of one solve; `search` backtracks one direction."""
+
+    gamma_theta = 1e-5  #: γ_θ: required fraction of θ_k a θ-decrease must remove
+    gamma_phi = 1e-8  #: γ_φ: φ-decrease required per unit of θ_k
+    eta_phi = 1e-4  #: Armijo constant of an f-type step
+    delta, s_theta, s_phi = 1.0, 1.1, 2.3  #: switching condition α(−∇φᵀd)^s_φ > δ θ_k^s_θ
+    theta_max_factor, theta_min_factor = 1e4, 1e-4  #: θ_max, θ_min = factor · max(1, θ at the first iterate)
+    kappa_soc = 0.99  #: a further correction only if the last one reduced θ to this fraction
+
+    def __init__(self):
+        self.entries: list[tuple[float, float]] = []
+        self.theta_max = self.theta_min = None
+        self.soc_step = None  #: the corrected step (δx, δu, δλ, δλ_N) of the last search, if one was accepted
+
+    @staticmethod
+    def theta(values, dx0: np.ndarray) -> float:
+        """θ = ‖c‖₁ over the stage rows, the terminal rows and the initial-state residual ``x̄₀ ⊖ x₀``."""
+        return float(np.abs(values.c).sum() + np.abs(values.cT).sum() + np.abs(dx0).sum())
+
+    def acceptable(self, theta: float, phi: float, theta0: float, phi0: float, slope_phi: float, alpha: float) -> bool:
+        """Whether the trial ``(θ, φ)`` at step ``alpha`` is accepted from ``(θ₀, φ₀)``; records the entry of an
+        h-type step. ``slope_phi``: ∇φᵀd of the full step."""
+        if not (math.isfinite(theta) and math.isfinite(phi)) or theta > self.theta_max:
+            return False
+        if any(theta >= t and phi >= p for t, p in self.entries):
+            return False
+        switching = slope_phi < 0.0 and alpha * (-slope_phi) ** self.s_phi > self.delta * theta0 ** self.s_theta
+        if theta0 <= self.theta_min and switching:  # f-type: Armijo on φ, no entry
+            return phi <= phi0 + self.eta_phi * alpha * slope_phi + 1e-13 * max(1.0, abs(phi0))
+        if theta <= (1.0 - self.gamma_theta) * theta0 or phi <= phi0 - self.gamma_phi * theta0:
+            self.entries.append(((1.0 - self.gamma_theta) * theta0, phi0 - self.gamma_phi * theta0))
+            return True
+        return False
+
+    def search(self, trials, d, dx0: np.ndarray, direction: tuple, alpha_min: float, beta: float,
+               soc_max: int = 0, correct: Callable | None = None) -> float | None:
+        """The accepted step length along ``direction = (xs, δx, us, δu)`` (its point is ``trials.accepted()``), or None.
+
+        ``trials``: `set_direction`, `trial(α)` (the stage values there) and `accepted()`, as IDDP's backends;
+        ``d``: the current iterate's derivatives (values, ``ℓ_x``, ``ℓ_u``, ``h_x``); ``correct(c, c_N)``: the step
+        of eq. (17) with those constraint values, ``(δx, δu, δλ, δλ_N)`` or None, for the second-order correction."""
+        xs, dxs, us, dus = direction
+        self.soc_step = None
+        theta0, phi0 = self.theta(d, dx0), d.total_cost
+        if self.theta_max is None:
+            self.theta_max = self.theta_max_factor * max(1.0, theta0)
+            self.theta_min = self.theta_min_factor * max(1.0, theta0)
+        slope_phi = float(np.vdot(d.lx, dxs[:-1]) + np.vdot(d.lu, dus) + d.hx @ dxs[-1])
+        alpha = 1.0
+        while alpha >= alpha_min:
+            v = trials.trial(alpha)
+            theta = self.theta(v, trials.accepted()[2])
+            if self.acceptable(theta, v.total_cost, theta0, phi0, slope_phi, alpha):
+                return alpha
+            if alpha == 1.0 and correct is not None and soc_max > 0 and theta >= theta0:
+                if self._second_order_correction(trials, d, v, theta, theta0, phi0, slope_phi, xs, us, soc_max,
+                                                 correct):
+                    return 1.0
+                trials.set_direction(xs, dxs, us, dus)
+            alpha *= beta
+        return None
+
+    def _second_order_correction(self, trials, d, v, theta, theta0, phi0, slope_phi, xs, us, soc_max, correct) -> bool:
+        """IPOPT §2.4: up to ``soc_max`` corrected full steps, each from ``c_soc ← c_soc + c(x + d_soc)``."""
+        c_soc, cT_soc, theta_prev = d.c + v.c, d.cT + v.cT, theta
+        for _ in range(soc_max):
+            step = correct(c_soc, cT_soc)
+            if step is None:
+                return False
+            trials.set_direction(xs, step[0], us, step[1])
+            w = trials.trial(1.0)
+            theta_soc = self.theta(w, trials.accepted()[2])
+            if self.acceptable(theta_soc, w.total_cost, theta0, phi0, slope_phi, 1.0):
+                self.soc_step = step
+                return True
+            if not theta_soc <= self.kappa_soc * theta_prev:
+                return False
+            c_soc, cT_soc, theta_prev = c_soc + w.c, cT_soc + w.cT, theta_soc
+        return False
