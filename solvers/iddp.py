@@ -537,6 +537,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             t0 = clock.tic()
             if filt is not None:
                 be.set_direction(xs, dxs, us, dus)
+                be.full_step_ratio = 1.0  # rho_update=unit_ratio: no model test of a filter step (the fallback's sets its own)
 
                 def correct(c_soc, cT_soc, _d=d, _args=(lams, lam_k, lamT, lamT_k, bcl.mu, rho)):
                     """Eq. (17) with other constraint values (the second-order correction)."""
@@ -566,7 +567,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                     alpha = _armijo(be, be, duals, v0, slope, lam_k, lamT_k, bcl.mu, opt)
             clock.toc("line_search", t0)
             if alpha is not None:
-                ratio = getattr(be if linear_step else nonlinear, "full_step_ratio", 1.0)  # of the step taken
+                ratio = (be if linear_step else nonlinear).full_step_ratio  # of the step taken
                 break
             rho *= opt.rho_increase
         if alpha is None:
