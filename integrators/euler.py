@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from integrators.base import ExplicitIntegrator, continuous_dynamics
+from integrators.base import ExplicitIntegrator, Integrator, continuous_dynamics
 
 
 class SemiImplicitEuler(ExplicitIntegrator):
@@ -17,7 +17,7 @@ class SemiImplicitEuler(ExplicitIntegrator):
         return ca.vertcat(robot.sym.integrate(q, dt * v_next), v_next)
 
 
-class SemiImplicitEulerInverseDynamics(SemiImplicitEuler):
+class SemiImplicitEulerInverseDynamics(Integrator):
     """The same scheme, its velocity rows in inverse-dynamics (momentum) form:
     ``F = [(q ⊕ Δt v⁺) ⊖ q⁺;  Δt (B u − RNEA(q, v, (v⁺ − v)/Δt))]``, i.e. ``[φ_q ⊖ q⁺;  M(q)(φ_v − v⁺)]``.
 
@@ -29,7 +29,6 @@ class SemiImplicitEulerInverseDynamics(SemiImplicitEuler):
     Implicit (``explicit = False``): shooting solvers (DDP, Crocoddyl) use `SemiImplicitEuler`."""
 
     name = "euler_inverse"
-    explicit = False
 
     def residual_expr(self, robot, spec, x, u, y, dt):
         nq, nv = robot.nq, robot.nv

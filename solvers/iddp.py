@@ -390,7 +390,7 @@ _BACKENDS = {"numpy": ReferenceBackend, "numba": CompiledBackend}
 def warm_up(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions) -> None:
     """Build (or load the compiled) evaluation functions and load the numba kernels from their
     disk cache, once, before a solve is timed: one pass of every call an iteration makes."""
-    if opt.loop == "compiled" and iddp_loop.unsupported(ocp, opt) is None:
+    if iddp_loop.unsupported(ocp, opt) is None:
         iddp_loop.compiled_loop(ocp, opt.exact_hessian).run(xs, us, replace(opt, max_iter=0))  # numba's load, once
     be = _BACKENDS[opt.backend](ocp, opt)
     lams, lamT = np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT)
@@ -423,7 +423,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     if xs.shape != (N + 1, ocp.space.nx) or us.shape != (N, ocp.nu):
         raise ValueError(f"initial guess shapes {xs.shape}, {us.shape} do not match N={N}, "
                          f"nx={ocp.space.nx}, nu={ocp.nu}")
-    if opt.loop == "compiled" and iddp_loop.unsupported(ocp, opt, clock) is None:
+    if iddp_loop.unsupported(ocp, opt, clock) is None:
         return solve_compiled(ocp, xs, us, opt, callback)
     be = _BACKENDS[opt.backend](ocp, opt)
     lams, lamT = np.zeros((N, nc)), np.zeros(nT)
@@ -490,16 +490,16 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         if opt.proximal_center == "every_step":  # the proximal centre follows the iterate: no inner problem, μ fixed
             lam_k, lamT_k = lams.copy(), lamT.copy()
             prox = 0.0
-        # BCL outer update when the inner (proximal) problem is solved to ω_k, eq. (19)
-        for _ in range(20 if opt.proximal_center == "bcl" else 0):
-            if boxes is not None:  # the inner problem's box residual at the current (λᵏ, μ)
-                d.c[:, sl] = boxes.shifted(b, lam_k[:, sl], bcl.mu)
-            prox = be.prox_residual(d, lams, lam_k, lamT, lamT_k, bcl.mu)
-            if max(dual, prox) > bcl.omega:
-                break
-            bcl, accept = bcl_update(bcl, primal, **bcl_kw)
-            if accept:
-                lam_k, lamT_k = lams.copy(), lamT.copy()
+        else:  # BCL outer update when the inner (proximal) problem is solved to ω_k, eq. (19)
+            for _ in range(20):
+                if boxes is not None:  # the inner problem's box residual at the current (λᵏ, μ)
+                    d.c[:, sl] = boxes.shifted(b, lam_k[:, sl], bcl.mu)
+                prox = be.prox_residual(d, lams, lam_k, lamT, lamT_k, bcl.mu)
+                if max(dual, prox) > bcl.omega:
+                    break
+                bcl, accept = bcl_update(bcl, primal, **bcl_kw)
+                if accept:
+                    lam_k, lamT_k = lams.copy(), lamT.copy()
         if it == opt.max_iter:
             break
         pieces = model = None

@@ -59,8 +59,10 @@ class CFunction(WrapperAddressProtocol):
 
 
 def unsupported(ocp: OCP, opt, clock=None) -> str | None:
-    """Why ``solver.loop: compiled`` runs the Python loop for this solve; None when it does not."""
+    """Why this solve runs the Python loop (``solver.loop: python``, or options the compiled loop does not
+    have); None when it runs the compiled loop."""
     checks = (
+        (opt.loop != "compiled", f"loop: {opt.loop}"),
         (not ocp.compile, "compile: false (no C functions to call)"),
         (opt.backend != "numba", f"backend: {opt.backend}"),
         (ocp.n_inequality > 0, "box rows (limits)"),

@@ -91,7 +91,8 @@ def test_options_outside_the_compiled_loop_run_the_python_loop(acrobot_compiled)
     assert iddp_loop.unsupported(ocp, base) is None
     for change in ({"rollout": "nonlinear"}, {"verbose": True}, {"backend": "numpy"}, {"mu_dynamics_factor": 100.0},
                    {"hessian_multipliers": "estimate"}, {"multiplier_update": "primal"},
-                   {"dynamics_row_scaling": "jacobian"}, {"line_search": "filter"}, {"proximal_center": "every_step"}):
+                   {"dynamics_row_scaling": "jacobian"}, {"line_search": "filter"}, {"proximal_center": "every_step"},
+                   {"loop": "python"}):
         assert iddp_loop.unsupported(ocp, iddp.replace(base, **change)) is not None, change
     assert iddp_loop.unsupported(ocp, base, clock=object()) is not None
     vm = transcribe(spec, SemiImplicitEuler(), 0.05)  # compile=False: no C functions to call
