@@ -2,7 +2,8 @@
 
 Wächter & Biegler, "On the implementation of an interior-point filter line-search algorithm
 for large-scale nonlinear programming", Math. Prog. 106 (2006), §2.3–2.4 (IPOPT), without
-the barrier (the UR5 tasks have no inequalities) and without the restoration phase:
+the barrier (the UR5 tasks have no inequalities); the restoration phase is its own module
+(`solvers/feasibility_restoration.py`):
 
 * the two measures are the infeasibility ``θ = ‖c‖₁`` (every stage row, the terminal rows and
   the initial-state residual) and the objective ``φ = f``;
@@ -16,9 +17,9 @@ the barrier (the UR5 tasks have no inequalities) and without the restoration pha
 * a rejected full step that did not reduce θ gets up to ``soc_max`` second-order corrections:
   the same KKT system (eq. 17) with the constraint values ``c_k + c(x_k + d)`` (§2.4).
 
-The constants are IPOPT's defaults. What replaces the restoration phase is the caller's
-(`solvers/iddp.py`): when no step length is accepted, ``filter_fallback`` lets the AL merit's
-Armijo test decide and empties the filter.
+The constants are IPOPT's defaults. What happens when no step length is accepted is the caller's
+(`solvers/iddp.py`): ``filter_fallback`` lets the AL merit's Armijo test decide and empties the filter;
+``filter_restoration`` enters the restoration phase (also when no ρ ≤ `rho_max` passes the inertia test).
 """
 from __future__ import annotations
 
@@ -48,12 +49,15 @@ class FilterLineSearch:
         """θ = ‖c‖₁ over the stage rows, the terminal rows and the initial-state residual ``x̄₀ ⊖ x₀``."""
         return float(np.abs(values.c).sum() + np.abs(values.cT).sum() + np.abs(dx0).sum())
 
+    def admissible(self, theta: float, phi: float) -> bool:
+        """Whether ``(θ, φ)`` is finite, within θ_max and dominated by no entry (no sufficient-decrease test)."""
+        return (math.isfinite(theta) and math.isfinite(phi) and theta <= self.theta_max
+                and not any(theta >= t and phi >= p for t, p in self.entries))
+
     def acceptable(self, theta: float, phi: float, theta0: float, phi0: float, slope_phi: float, alpha: float) -> bool:
         """Whether the trial ``(θ, φ)`` at step ``alpha`` is accepted from ``(θ₀, φ₀)``; records the entry of an
         h-type step. ``slope_phi``: ∇φᵀd of the full step."""
-        if not (math.isfinite(theta) and math.isfinite(phi)) or theta > self.theta_max:
-            return False
-        if any(theta >= t and phi >= p for t, p in self.entries):
+        if not self.admissible(theta, phi):
             return False
         switching = slope_phi < 0.0 and alpha * (-slope_phi) ** self.s_phi > self.delta * theta0 ** self.s_theta
         if theta0 <= self.theta_min and switching:  # f-type: Armijo on φ, no entry

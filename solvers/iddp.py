@@ -27,6 +27,7 @@ from problems.fused import fused_derivatives, trial_evaluator
 from problems.ocp import OCP, StageDerivatives
 from solvers.base import Problem, Solver, SolverOptions
 from solvers.box_rows import BoxRows, PredictedPieces
+from solvers.feasibility_restoration import FeasibilityRestoration
 from solvers.filter_line_search import FilterLineSearch
 from solvers.bcl import bcl_initial, bcl_update
 from solvers import iddp_kernels as kernels
@@ -73,7 +74,8 @@ class IDDPOptions(SolverOptions):
     dynamics_row_scaling: str = "none"  #: "none" | "jacobian": dynamics rows equilibrated by their ∂F/∂y at the first iterate (`dynamics_row_scale`)
     line_search: str = "armijo"  #: "armijo": backtracking on the merit (eq. 23) | "filter": IPOPT's filter on (θ = ‖c‖₁, φ = f) (solvers/filter_line_search.py; linear rollout only)
     soc_max: int = 4  #: line_search=filter: at most this many second-order corrections of a rejected full step (IPOPT's default)
-    filter_fallback: bool = True  #: line_search=filter: when the filter accepts no step, the merit's Armijo test decides and the filter restarts (in place of IPOPT's restoration phase)
+    filter_fallback: bool = True  #: line_search=filter: when the filter accepts no step, the merit's Armijo test decides and the filter restarts
+    filter_restoration: bool = False  #: line_search=filter: when no ρ ≤ rho_max passes the inertia test, or no step length is accepted (after the fallback, if on), IPOPT's way out: a feasibility restoration phase (solvers/feasibility_restoration.py), then fresh multipliers and ρ = rho_init
     proximal_center: str = "bcl"  #: "bcl": λᵏ and μ by the BCL rule (paper §II-C) | "every_step": λᵏ ← λ at every iteration and μ = mu_init throughout (SQP with the dual regularization 1/μ of eq. 17)
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
@@ -100,6 +102,10 @@ class IDDPOptions(SolverOptions):
             raise ValueError(f"solver.proximal_center must be 'bcl' or 'every_step', got {self.proximal_center!r}")
         check.integer("solver.soc_max", self.soc_max, ge=0)
         check.boolean("solver.filter_fallback", self.filter_fallback)
+        check.boolean("solver.filter_restoration", self.filter_restoration)
+        if self.filter_restoration and self.line_search != "filter":
+            raise ValueError("solver.filter_restoration=true needs solver.line_search=filter (the restoration phase "
+                             "ends at a point the filter accepts)")
         if self.loop not in ("compiled", "python"):
             raise ValueError(f"solver.loop must be 'compiled' or 'python', got {self.loop!r}")
         if self.backend not in _BACKENDS:
@@ -454,6 +460,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     # hundreds of iterations), so the ratio rule applies to equality-constrained problems only
     ratio_rule = opt.rho_update == "unit_ratio" and boxes is None
     filt = FilterLineSearch() if opt.line_search == "filter" else None
+    resto = FeasibilityRestoration() if filt is not None and opt.filter_restoration else None
     if filt is not None and boxes is not None:
         raise ValueError("solver.line_search=filter measures θ = ‖c‖₁ of equality rows: the task's limits (box rows) "
                          "need solver.line_search=armijo")
@@ -512,7 +519,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 model = replace(d, c=d.c.copy(), Cx=d.Cx.copy(), Cu=d.Cu.copy(), Cy=d.Cy.copy())
         v0 = be.merit(d, lam_k, lamT_k, bcl.mu, (lams, lamT, lams, lamT) if pd else None)
         alpha, bp = None, None
-        while rho <= opt.rho_max:
+        while rho <= opt.rho_max and not (resto is not None and resto.active):
             t0 = clock.tic()
             bp = be.backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
             clock.toc("backward_pass", t0)
@@ -569,7 +576,33 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             if alpha is not None:
                 ratio = (be if linear_step else nonlinear).full_step_ratio  # of the step taken
                 break
+            if resto is not None:  # a rejected step goes to restoration, not to a larger ρ
+                break
             rho *= opt.rho_increase
+        if alpha is None and resto is not None and not resto.active:  # no step, or no ρ ≤ rho_max passes
+            resto.begin(filt.theta(d, dx0), d.total_cost, filt)
+        if resto is not None and resto.active:
+            t0 = clock.tic()
+            out = resto.step(be, d, dx0, xs, us, opt.alpha_min, opt.ls_beta)
+            clock.toc("restoration", t0)
+            if out is None:
+                status, message = "diverged", f"feasibility restoration failed at iteration {it}"
+                break
+            v, alpha = out
+            xs, us, dx0 = be.accepted()
+            if resto.done(filt.theta(v, dx0), v.total_cost, filt):
+                # the restored point's multipliers are the next SQP step's, unregularized (IPOPT)
+                lams, lamT = np.zeros_like(lams), np.zeros_like(lamT)
+                rho = opt.rho_init
+            entry = dict(iter=it, primal_residual=primal, dual_residual=dual, prox_residual=prox, mu=bcl.mu,
+                         rho=resto.zeta, alpha=alpha, merit=float("nan"), cost=d.total_cost, omega=bcl.omega,
+                         eta=bcl.eta, restoration=True)
+            trace.append(entry)
+            if callback is not None:
+                callback(entry)
+            if opt.verbose and it % opt.print_every == 0:
+                print(f"[iddp] it={it:3d} restoration prim={primal:.2e} zeta={resto.zeta:.1e} alpha={alpha:.3g}")
+            continue
         if alpha is None:
             status, message = "diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {it}"
             break

@@ -25,7 +25,9 @@ merit: al             # al (eq. 23) | pdal (primal-dual AL)
 line_search: armijo   # armijo (backtracking on the merit, eq. 23) | filter (IPOPT's filter on ||c||_1 and f, linear rollout
                       # only; solvers/filter_line_search.py; solver=iddp_filter)
 soc_max: 4            # line_search=filter: second-order corrections of a rejected full step (IPOPT's default)
-filter_fallback: true # line_search=filter: when the filter accepts no step, the merit's Armijo test decides (no restoration)
+filter_fallback: true # line_search=filter: when the filter accepts no step, the merit's Armijo test decides
+filter_restoration: false  # line_search=filter: when no rho <= rho_max passes the inertia test or no step is accepted,
+                      # IPOPT's feasibility restoration phase (solvers/feasibility_restoration.py), then fresh multipliers
 proximal_center: bcl  # bcl (lambda^k, mu by the BCL rule, paper II-C) | every_step (lambda^k <- lambda each iteration,
                       # mu = mu_init throughout: SQP with the dual regularization 1/mu)
 hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)

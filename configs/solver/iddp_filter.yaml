@@ -7,7 +7,11 @@
 #   line_search: filter           IPOPT's filter on (theta = ||c||_1, phi = f), its constants and switching rule
 #                                 (solvers/filter_line_search.py)
 #   soc_max: 4                    IPOPT's second-order corrections of a rejected full step
-#   filter_fallback: true         no restoration phase: when the filter accepts no step the AL merit decides
+#   filter_fallback: true         when the filter accepts no step length the AL merit's Armijo test decides
+#   filter_restoration: true      IPOPT's restoration phase when no step can be computed (no rho <= rho_max
+#                                 passes the inertia test) or accepted: Levenberg-Marquardt steps on ||c||^2
+#                                 until the filter accepts the point, then fresh multipliers and rho = rho_init
+#                                 (solvers/feasibility_restoration.py; PROTOCOL.md, "A ninth round")
 # The UR5 tasks are best solved with the variational integrator or euler_inverse (Euler's rows in inverse-dynamics
 # form; with euler's forward-dynamics rows the steps crawl: PROTOCOL.md).
 defaults:
@@ -21,3 +25,4 @@ mu_init: 1.0e+6
 line_search: filter
 soc_max: 4
 filter_fallback: true
+filter_restoration: true

@@ -1,0 +1,83 @@
+"""Feasibility restoration for IDDP's filter line search (``solver.filter_restoration``).
+
+IPOPT (Wächter & Biegler, Math. Prog. 106 (2006), §3.3) leaves the filter SQP when it cannot compute
+or accept a step (the inertia correction exceeds its largest perturbation, or the filter accepts no step
+length) and minimizes the infeasibility from the current point, until it reaches a point the filter
+accepts with ``θ ≤ κ_R θ_R`` (θ_R: the infeasibility where restoration began, whose entry is added to the
+filter). The optimization then restarts with fresh multipliers and no primal regularization. That is
+what the `workspace` failures of ``solver=iddp_filter`` lack: there the multipliers of a waypoint row
+grow to ~10⁷ while ‖c‖ stays at 0.1–0.5, ``λ·F''`` with them, until no ρ ≤ `rho_max` passes the inertia
+test (IPOPT, on the same rows, ends such a phase in its restoration and then converges).
+
+The restoration step is eq. (17) with no cost and no multipliers (``H = 0``, ``ℓ = h = 0``,
+``λ = λᵏ = 0``, ``μ = 1``, ``ρ = ζ``): the stage-wise Levenberg–Marquardt step of
+``min_δ ½‖c + Cδ‖² + ½ζ‖δ‖²`` over every stage row, the terminal rows and the initial-state residual
+(which the rollout closes), on the same multiple-shooting structure and the same backward pass.
+It backtracks on ``½‖c‖²`` (Armijo); ζ falls ×``zeta_decrease`` after a full step and rises
+×``zeta_increase`` after a shortened or failed one.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+
+class FeasibilityRestoration:
+    """The restoration phase of one solve: `begin`, then `step` until `done` (or a failed step)."""
+
+    kappa = 0.9  #: κ_R: restoration ends once θ ≤ κ_R θ_R at a point the filter accepts (IPOPT's 0.9)
+    armijo = 1e-4  #: sufficient decrease of ½‖c‖²
+    zeta_decrease, zeta_increase = 0.1, 10.0
+
+    def __init__(self, zeta_init: float = 1e-4, zeta_min: float = 1e-10, zeta_max: float = 1e8):
+        self.zeta_init, self.zeta_min, self.zeta_max = zeta_init, zeta_min, zeta_max
+        self.active = False
+        self.theta_R = None
+        self.zeta = zeta_init
+        self.count = 0  #: restoration phases entered in this solve
+
+    def begin(self, theta: float, phi: float, filt) -> None:
+        """Enter restoration at the iterate ``(θ, φ)``: its entry goes into the filter (IPOPT)."""
+        filt.entries.append((theta, phi))
+        self.active, self.theta_R, self.zeta = True, theta, self.zeta_init
+        self.count += 1
+
+    def done(self, theta: float, phi: float, filt) -> bool:
+        """Whether the restored point ends the phase: θ ≤ κ_R θ_R and the filter does not dominate it."""
+        ok = theta <= self.kappa * self.theta_R and filt.admissible(theta, phi)
+        if ok:
+            self.active = False
+        return ok
+
+    def step(self, be, d, dx0: np.ndarray, xs: np.ndarray, us: np.ndarray, alpha_min: float, beta: float):
+        """One restoration step from the iterate of ``d``: ``(stage values, α)`` at the accepted trial point
+        (which is ``be.accepted()``), or None when no ζ ≤ zeta_max gives a decrease of ½‖c‖²."""
+        N, nc = d.c.shape
+        zeros, zerosT = np.zeros((N, nc)), np.zeros(d.cT.shape[0])
+        feas = replace(d, H=np.zeros_like(d.H), lx=np.zeros_like(d.lx), lu=np.zeros_like(d.lu),
+                       hx=np.zeros_like(d.hx), hxx=np.zeros_like(d.hxx))
+        phi0 = 0.5 * (np.vdot(d.c, d.c) + np.vdot(d.cT, d.cT) + np.vdot(dx0, dx0))
+        while self.zeta <= self.zeta_max:
+            bp = be.backward(feas, zeros, zeros, zerosT, zerosT, 1.0, self.zeta)
+            if bp is None:  # H = 0: only round-off fails the test; a larger ζ is the answer anyway
+                self.zeta *= self.zeta_increase
+                continue
+            dxs, dus, _, _ = be.rollout(bp, dx0)
+            lin = (np.einsum("tcx,tx->tc", d.Cx, dxs[:-1]) + np.einsum("tcu,tu->tc", d.Cu, dus)
+                   + np.einsum("tcy,ty->tc", d.Cy, dxs[1:]))
+            # slope of ½‖c‖² along the step; the initial-state residual x̄₀ ⊖ x₀ = −δx₀ closes with it
+            slope = float(np.vdot(d.c, lin) + np.vdot(d.cT, d.CT @ dxs[-1]) - np.vdot(dx0, dx0))
+            be.set_direction(xs, dxs, us, dus)
+            alpha = 1.0
+            while alpha >= alpha_min and slope < 0.0:
+                v = be.trial(alpha)
+                dx0_t = be.accepted()[2]
+                phi = 0.5 * (np.vdot(v.c, v.c) + np.vdot(v.cT, v.cT) + np.vdot(dx0_t, dx0_t))
+                if np.isfinite(phi) and phi <= phi0 + self.armijo * alpha * slope:
+                    self.zeta = (max(self.zeta_min, self.zeta * self.zeta_decrease) if alpha == 1.0
+                                 else self.zeta * self.zeta_increase)
+                    return v, alpha
+                alpha *= beta
+            self.zeta *= self.zeta_increase
+        return None

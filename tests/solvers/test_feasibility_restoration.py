@@ -1,0 +1,106 @@
+"""The filter's feasibility restoration (`solvers/feasibility_restoration.py`, ``solver.filter_restoration``):
+its step is the Levenberg–Marquardt step of ½‖c‖² on the stage-wise structure, its exit is IPOPT's, and a
+solve that is forced into it still converges."""
+import numpy as np
+import pytest
+
+from integrators.euler import SemiImplicitEulerInverseDynamics
+from integrators.variational import VariationalIntegrator
+from problems import acrobot
+from problems.lq import lq_ocp, random_lq
+from problems.spec import initial_guess, transcribe
+from solvers import iddp
+from solvers.feasibility_restoration import FeasibilityRestoration
+from solvers.filter_line_search import FilterLineSearch
+
+
+def _dense_lm_step(d, dx0, zeta):
+    """``z = −(JᵀJ + ζI)⁻¹Jᵀr₀`` over ``z = (δu₀, δx₁, …, δu_{N−1}, δx_N)`` with ``δx₀ = dx0`` fixed:
+    the same linear least-squares problem, assembled densely."""
+    N, nc, ndx = d.Cx.shape
+    nu, nT = d.Cu.shape[2], d.CT.shape[0]
+    nz = N * (nu + ndx)
+    J, r0 = np.zeros((N * nc + nT, nz)), np.concatenate([d.c.ravel(), d.cT])
+    col = lambda t: t * (nu + ndx)  # noqa: E731 — δu_t at col(t), δx_{t+1} at col(t) + nu
+    for t in range(N):
+        rows = slice(t * nc, (t + 1) * nc)
+        J[rows, col(t):col(t) + nu] = d.Cu[t]
+        J[rows, col(t) + nu:col(t) + nu + ndx] = d.Cy[t]
+        if t == 0:
+            r0[rows] += d.Cx[0] @ dx0
+        else:
+            J[rows, col(t - 1) + nu:col(t - 1) + nu + ndx] = d.Cx[t]
+    J[N * nc:, col(N - 1) + nu:] = d.CT
+    G = J.T @ J + zeta * np.eye(nz)
+    z = -np.linalg.solve(G, J.T @ r0)
+    return z, np.linalg.cond(G)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_restoration_step_is_the_levenberg_marquardt_step(seed):
+    """On an LQ problem the constraints are linear, so the full step of the backward pass with no cost and no
+    multipliers (μ = 1, ρ = ζ) must be the dense LM step, to round-off of the condition number of JᵀJ + ζI."""
+    ocp = lq_ocp(random_lq(seed=seed))
+    rng = np.random.default_rng(seed)
+    xs = rng.standard_normal((ocp.N + 1, ocp.space.nx))
+    us = rng.standard_normal((ocp.N, ocp.nu))
+    opt = iddp.IDDPOptions(compile=False)
+    be = iddp.ReferenceBackend(ocp, opt)
+    d = be.derivatives(xs, us, np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT))
+    dx0 = ocp.space.difference(xs[0], ocp.x0)
+    resto = FeasibilityRestoration()
+    zeta = resto.zeta
+    v, alpha = resto.step(be, d, dx0, xs, us, alpha_min=1e-6, beta=0.5)
+    assert alpha == 1.0  # the LM step of a linear residual decreases ½‖c‖² by far more than Armijo's fraction
+    assert resto.zeta == pytest.approx(zeta * resto.zeta_decrease)
+    xt, ut, dx0_t = be.accepted()
+    z, cond = _dense_lm_step(d, dx0, zeta)
+    step = np.concatenate([np.concatenate([ut[t] - us[t], xt[t + 1] - xs[t + 1]]) for t in range(ocp.N)])
+    tol = 100 * cond * np.finfo(float).eps * np.abs(z).max()
+    np.testing.assert_allclose(step, z, rtol=0, atol=tol)
+    np.testing.assert_allclose(xt[0], ocp.x0, rtol=0, atol=1e-14)  # the rollout closes x̄₀ ⊖ x₀
+    before = 0.5 * (np.vdot(d.c, d.c) + np.vdot(d.cT, d.cT) + np.vdot(dx0, dx0))
+    after = 0.5 * (np.vdot(v.c, v.c) + np.vdot(v.cT, v.cT))
+    assert after < 1e-3 * before
+
+
+def test_restoration_ends_where_ipopt_ends_it():
+    """θ ≤ κ_R·θ_R at a point no filter entry dominates; the entry of the iterate where restoration began is
+    in the filter."""
+    f = FilterLineSearch()
+    f.theta_max = 1e4
+    f.entries.append((0.5, 1.0))
+    resto = FeasibilityRestoration()
+    resto.begin(2.0, 3.0, f)
+    assert resto.active and (2.0, 3.0) in f.entries
+    assert not resto.done(1.9, 0.0, f)  # not a κ_R reduction
+    assert not resto.done(1.0, 3.5, f)  # dominated by the entry of the restoration's start
+    assert not resto.done(0.6, 1.5, f)  # dominated by an earlier entry
+    assert resto.active
+    assert resto.done(0.4, 5.0, f)  # less infeasible than every entry
+    assert not resto.active
+
+
+def test_restoration_option_is_checked():
+    with pytest.raises(ValueError, match="solver.filter_restoration"):
+        iddp.IDDPOptions(filter_restoration=True).validate()  # line_search=armijo
+    with pytest.raises(ValueError, match="solver.filter_restoration"):
+        iddp.IDDPOptions(line_search="filter", filter_restoration="yes").validate()
+
+
+@pytest.mark.parametrize("integrator, dt", [(SemiImplicitEulerInverseDynamics(), 0.05), (VariationalIntegrator(), 0.1)],
+                         ids=["euler_inverse", "variational"])
+def test_a_solve_forced_into_restoration_converges(integrator, dt):
+    """The acrobot swing-up with step lengths below 0.1 refused and no fallback: a rejected step has to go to
+    restoration (measured: 2 and 1 restoration steps), and the solve must still reach a point that meets the
+    constraints and the stopping test (with the defaults, lengths down to 10⁻⁶ and the fallback, it needs no
+    restoration: 66 and 110 iterations)."""
+    spec = acrobot.build()
+    ocp = transcribe(spec, integrator, dt, compile=False)
+    opt = iddp.IDDPOptions(line_search="filter", proximal_center="every_step", mu_init=1e6, filter_restoration=True,
+                           filter_fallback=False, alpha_min=0.1, compile=False)
+    res = iddp.solve(ocp, *initial_guess(spec, ocp), opt)
+    assert res.status == "converged"
+    assert sum(1 for e in res.trace if e.get("restoration")) >= 1
+    v = ocp.values(res.xs, res.us)
+    assert max(np.abs(v.c).max(), np.abs(v.cT).max()) <= opt.tol_primal
