@@ -14,7 +14,10 @@ The restoration step is eq. (17) with no cost and no multipliers (``H = 0``, ``�
 ``min_δ ½‖c + Cδ‖² + ½ζ‖δ‖²`` over every stage row, the terminal rows and the initial-state residual
 (which the rollout closes), on the same multiple-shooting structure and the same backward pass.
 It backtracks on ``½‖c‖²`` (Armijo); ζ falls ×``zeta_decrease`` after a full step and rises
-×``zeta_increase`` after a shortened or failed one.
+×``zeta_increase`` after a shortened or failed one. The caller (`solvers/iddp.py`) enters it only from a
+point with θ > θ_min (`FilterLineSearch.infeasible`): at a nearly feasible point there is nothing to restore,
+and re-entering restoration there after every exit (with λ = 0 each time) loops to round-off (measured on
+the acrobot).
 """
 from __future__ import annotations
 

@@ -49,6 +49,11 @@ class FilterLineSearch:
         """θ = ‖c‖₁ over the stage rows, the terminal rows and the initial-state residual ``x̄₀ ⊖ x₀``."""
         return float(np.abs(values.c).sum() + np.abs(values.cT).sum() + np.abs(dx0).sum())
 
+    def infeasible(self, theta: float) -> bool:
+        """Whether θ is above θ_min (or θ_min is not set yet): restoring feasibility is then the way out of a
+        rejected step; at a nearly feasible point it is not (IPOPT aborts a restoration called there)."""
+        return self.theta_min is None or theta > self.theta_min
+
     def admissible(self, theta: float, phi: float) -> bool:
         """Whether ``(θ, φ)`` is finite, within θ_max and dominated by no entry (no sufficient-decrease test)."""
         return (math.isfinite(theta) and math.isfinite(phi) and theta <= self.theta_max

@@ -75,7 +75,7 @@ class IDDPOptions(SolverOptions):
     line_search: str = "armijo"  #: "armijo": backtracking on the merit (eq. 23) | "filter": IPOPT's filter on (θ = ‖c‖₁, φ = f) (solvers/filter_line_search.py; linear rollout only)
     soc_max: int = 4  #: line_search=filter: at most this many second-order corrections of a rejected full step (IPOPT's default)
     filter_fallback: bool = True  #: line_search=filter: when the filter accepts no step, the merit's Armijo test decides and the filter restarts
-    filter_restoration: bool = False  #: line_search=filter: when no ρ ≤ rho_max passes the inertia test, or no step length is accepted (after the fallback, if on), IPOPT's way out: a feasibility restoration phase (solvers/feasibility_restoration.py), then fresh multipliers and ρ = rho_init
+    filter_restoration: bool = False  #: line_search=filter: when no ρ ≤ rho_max passes the inertia test, or no step length is accepted (after the fallback, if on), at a point with θ > θ_min, IPOPT's way out: a feasibility restoration phase (solvers/feasibility_restoration.py), then fresh multipliers and ρ = rho_init
     proximal_center: str = "bcl"  #: "bcl": λᵏ and μ by the BCL rule (paper §II-C) | "every_step": λᵏ ← λ at every iteration and μ = mu_init throughout (SQP with the dual regularization 1/μ of eq. 17)
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
@@ -576,11 +576,11 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             if alpha is not None:
                 ratio = (be if linear_step else nonlinear).full_step_ratio  # of the step taken
                 break
-            if resto is not None:  # a rejected step goes to restoration, not to a larger ρ
-                break
+            if resto is not None and filt.infeasible(filt.theta(d, dx0)):
+                break  # a rejected step goes to restoration, not to a larger ρ
             rho *= opt.rho_increase
-        if alpha is None and resto is not None and not resto.active:  # no step, or no ρ ≤ rho_max passes
-            resto.begin(filt.theta(d, dx0), d.total_cost, filt)
+        if alpha is None and resto is not None and not resto.active and filt.infeasible(filt.theta(d, dx0)):
+            resto.begin(filt.theta(d, dx0), d.total_cost, filt)  # no step, or no ρ ≤ rho_max passes
         if resto is not None and resto.active:
             t0 = clock.tic()
             out = resto.step(be, d, dx0, xs, us, opt.alpha_min, opt.ls_beta)

@@ -79,6 +79,9 @@ def test_restoration_ends_where_ipopt_ends_it():
     assert resto.active
     assert resto.done(0.4, 5.0, f)  # less infeasible than every entry
     assert not resto.active
+    # restoration is entered only above θ_min: at a nearly feasible point there is nothing to restore
+    f.theta_min = 1e-4
+    assert f.infeasible(2e-4) and not f.infeasible(1e-4)
 
 
 def test_restoration_option_is_checked():
@@ -92,8 +95,8 @@ def test_restoration_option_is_checked():
                          ids=["euler_inverse", "variational"])
 def test_a_solve_forced_into_restoration_converges(integrator, dt):
     """The acrobot swing-up with step lengths below 0.1 refused and no fallback: a rejected step has to go to
-    restoration (measured: 2 and 1 restoration steps), and the solve must still reach a point that meets the
-    constraints and the stopping test (with the defaults, lengths down to 10⁻⁶ and the fallback, it needs no
+    restoration (measured: 2 to 33 restoration steps, as the BLAS kernels' round-off moves the path), and the
+    solve must still reach a point that meets the constraints and the stopping test (with the defaults, lengths down to 10⁻⁶ and the fallback, it needs no
     restoration: 66 and 110 iterations)."""
     spec = acrobot.build()
     ocp = transcribe(spec, integrator, dt, compile=False)
