@@ -2,8 +2,8 @@
 # rollout the paper's linear one (eq. 13, multiple shooting); what changes is how a step is accepted:
 #   proximal_center: every_step   lambda^k <- lambda at every iteration, mu fixed: no BCL inner problem; the step is
 #                                 the Newton (SQP) step of the KKT system with the dual regularization 1/mu
-#   mu_init: 1.0e+6               so 1/mu = 1e-6 (10^4: the same 10/10 on the paper protocol, 3/10 on workspace,
-#                                 Euler 100 ms; 10^8: 10/10 and 5/10)
+#   mu_init: 1.0e+8               so 1/mu = 1e-8, close to an exact constraint linearization (with restoration:
+#                                 workspace held-out 743/800 against 717/800 at 1e6; paper 799/800 against 796/800)
 #   line_search: filter           IPOPT's filter on (theta = ||c||_1, phi = f), its constants and switching rule
 #                                 (solvers/filter_line_search.py)
 #   soc_max: 4                    IPOPT's second-order corrections of a rejected full step
@@ -21,7 +21,7 @@ rollout: linear
 multiplier_update: newton
 mu_dynamics_factor: 1.0
 proximal_center: every_step
-mu_init: 1.0e+6
+mu_init: 1.0e+8
 line_search: filter
 soc_max: 4
 filter_fallback: true
