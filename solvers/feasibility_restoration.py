@@ -67,10 +67,9 @@ class FeasibilityRestoration:
                 self.zeta *= self.zeta_increase
                 continue
             dxs, dus, _, _ = be.rollout(bp, dx0)
-            lin = (np.einsum("tcx,tx->tc", d.Cx, dxs[:-1]) + np.einsum("tcu,tu->tc", d.Cu, dus)
-                   + np.einsum("tcy,ty->tc", d.Cy, dxs[1:]))
-            # slope of ½‖c‖² along the step; the initial-state residual x̄₀ ⊖ x₀ = −δx₀ closes with it
-            slope = float(np.vdot(d.c, lin) + np.vdot(d.cT, d.CT @ dxs[-1]) - np.vdot(dx0, dx0))
+            # slope of ½‖c‖² along the step: the merit's (eq. 23) with no cost, λᵏ = 0 and μ = 1; the
+            # initial-state residual x̄₀ ⊖ x₀ = −δx₀ closes with the step
+            slope = be.slope(feas, dxs, dus, zeros, zerosT, 1.0) - float(np.vdot(dx0, dx0))
             be.set_direction(xs, dxs, us, dus)
             alpha = 1.0
             while alpha >= alpha_min and slope < 0.0:

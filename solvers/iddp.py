@@ -519,6 +519,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 model = replace(d, c=d.c.copy(), Cx=d.Cx.copy(), Cu=d.Cu.copy(), Cy=d.Cy.copy())
         v0 = be.merit(d, lam_k, lamT_k, bcl.mu, (lams, lamT, lams, lamT) if pd else None)
         alpha, bp = None, None
+        theta_k = filt.theta(d, dx0) if resto is not None else None  # the iterate's θ, if restoration may start
         while rho <= opt.rho_max and not (resto is not None and resto.active):
             t0 = clock.tic()
             bp = be.backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
@@ -576,11 +577,11 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             if alpha is not None:
                 ratio = (be if linear_step else nonlinear).full_step_ratio  # of the step taken
                 break
-            if resto is not None and filt.infeasible(filt.theta(d, dx0)):
+            if resto is not None and filt.infeasible(theta_k):
                 break  # a rejected step goes to restoration, not to a larger ρ
             rho *= opt.rho_increase
-        if alpha is None and resto is not None and not resto.active and filt.infeasible(filt.theta(d, dx0)):
-            resto.begin(filt.theta(d, dx0), d.total_cost, filt)  # no step, or no ρ ≤ rho_max passes
+        if alpha is None and resto is not None and not resto.active and filt.infeasible(theta_k):
+            resto.begin(theta_k, d.total_cost, filt)  # no step, or no ρ ≤ rho_max passes
         if resto is not None and resto.active:
             t0 = clock.tic()
             out = resto.step(be, d, dx0, xs, us, opt.alpha_min, opt.ls_beta)
@@ -594,9 +595,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 # the restored point's multipliers are the next SQP step's, unregularized (IPOPT)
                 lams, lamT = np.zeros_like(lams), np.zeros_like(lamT)
                 rho = opt.rho_init
-            entry = dict(iter=it, primal_residual=primal, dual_residual=dual, prox_residual=prox, mu=bcl.mu,
-                         rho=resto.zeta, alpha=alpha, merit=float("nan"), cost=d.total_cost, omega=bcl.omega,
-                         eta=bcl.eta, restoration=True)
+            entry = _trace_entry(it, primal, dual, prox, bcl, resto.zeta, alpha, float("nan"), d.total_cost,
+                                 restoration=True)
             trace.append(entry)
             if callback is not None:
                 callback(entry)
@@ -624,8 +624,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             lams[:, first:] = lam_k[:, first:] + bcl.mu * v.c[:, first:]
             lamT = lamT_k + bcl.mu * v.cT
         K_last = bp.K
-        entry = dict(iter=it, primal_residual=primal, dual_residual=dual, prox_residual=prox, mu=bcl.mu, rho=rho,
-                     alpha=alpha, merit=v0, cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
+        entry = _trace_entry(it, primal, dual, prox, bcl, rho, alpha, v0, d.total_cost)
         trace.append(entry)
         if callback is not None:
             callback(entry)
@@ -644,6 +643,13 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         lams[:, :nd] *= s_dyn  # λ of the task rows = s·λ of the scaled rows
     return Result(status=status, xs=xs, us=us, iterations=len(trace) - 1, trace=trace, lams=lams, lamT=lamT,
                   timings=dict(getattr(clock, "totals", {})), K=K_last, message=message, solver="iddp")
+
+
+def _trace_entry(it: int, primal: float, dual: float, prox: float, bcl, rho: float, alpha: float, merit_value: float,
+                 cost: float, **extra) -> dict:
+    """One iteration's trace entry (a step of eq. 17, or a restoration step with ``restoration=True``)."""
+    return dict(iter=it, primal_residual=primal, dual_residual=dual, prox_residual=prox, mu=bcl.mu, rho=rho,
+                alpha=alpha, merit=merit_value, cost=cost, omega=bcl.omega, eta=bcl.eta, **extra)
 
 
 def solve_compiled(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions,
