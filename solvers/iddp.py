@@ -27,7 +27,7 @@ from problems.fused import fused_derivatives, trial_evaluator
 from problems.ocp import OCP, StageDerivatives
 from solvers.base import Problem, Solver, SolverOptions
 from solvers.box_rows import BoxRows, PredictedPieces
-from solvers.feasibility_restoration import FeasibilityRestoration
+from solvers.feasibility_restoration import FeasibilityRestoration, multipliers_exceed
 from solvers.filter_line_search import FilterLineSearch
 from solvers.bcl import bcl_initial, bcl_update
 from solvers import iddp_kernels as kernels
@@ -76,6 +76,7 @@ class IDDPOptions(SolverOptions):
     soc_max: int = 4  #: line_search=filter: at most this many second-order corrections of a rejected full step (IPOPT's default)
     filter_fallback: bool = True  #: line_search=filter: when the filter accepts no step, the merit's Armijo test decides and the filter restarts
     filter_restoration: bool = False  #: line_search=filter: when no ρ ≤ rho_max passes the inertia test, or no step length is accepted (after the fallback, if on), at a point with θ > θ_min, IPOPT's way out: a feasibility restoration phase (solvers/feasibility_restoration.py), then fresh multipliers and ρ = rho_init
+    filter_restoration_multiplier_max: float = 0.0  #: filter_restoration: also enter restoration (at θ > θ_min) when ‖λ‖∞ exceeds this at the iterate: multipliers that large mean a degenerate linearization (e.g. the UR5's kinematic singularities), whose step λ·F'' then governs; restoration ends with λ = 0. 0 = off
     proximal_center: str = "bcl"  #: "bcl": λᵏ and μ by the BCL rule (paper §II-C) | "every_step": λᵏ ← λ at every iteration and μ = mu_init throughout (SQP with the dual regularization 1/μ of eq. 17)
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
     verbose: bool = False
@@ -103,6 +104,9 @@ class IDDPOptions(SolverOptions):
         check.integer("solver.soc_max", self.soc_max, ge=0)
         check.boolean("solver.filter_fallback", self.filter_fallback)
         check.boolean("solver.filter_restoration", self.filter_restoration)
+        check.real("solver.filter_restoration_multiplier_max", self.filter_restoration_multiplier_max, ge=0)
+        if self.filter_restoration_multiplier_max > 0 and not self.filter_restoration:
+            raise ValueError("solver.filter_restoration_multiplier_max > 0 needs solver.filter_restoration=true")
         if self.filter_restoration and self.line_search != "filter":
             raise ValueError("solver.filter_restoration=true needs solver.line_search=filter (the restoration phase "
                              "ends at a point the filter accepts)")
@@ -520,6 +524,9 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         v0 = be.merit(d, lam_k, lamT_k, bcl.mu, (lams, lamT, lams, lamT) if pd else None)
         alpha, bp = None, None
         theta_k = filt.theta(d, dx0) if resto is not None else None  # the iterate's θ, if restoration may start
+        if resto is not None and not resto.active and filt.infeasible(theta_k) \
+                and multipliers_exceed(lams, lamT, opt.filter_restoration_multiplier_max):
+            resto.begin(theta_k, d.total_cost, filt)  # a degenerate linearization: no step of eq. (17) from here
         while rho <= opt.rho_max and not (resto is not None and resto.active):
             t0 = clock.tic()
             bp = be.backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)

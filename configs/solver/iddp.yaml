@@ -11,6 +11,8 @@ mu_init: 10.0         # AL penalty weight mu_0 (paper convention: L + mu/2 ||c||
 mu_factor: 10.0
 mu_max: 1.0e+8
 rho_init: 1.0e-8      # primal proximal weight (eq. 22)
+rho_increase: 10.0    # factor on rho when a stage KKT matrix has the wrong inertia (or, without restoration, the line search fails)
+rho_decrease: 0.1     # factor on rho after an accepted step (rho_update: always); iddp_filter: IPOPT's 8 and 1/3
 rho_update: always    # after an accepted step: always (rho x 0.1, the paper's) | unit_ratio (x 0.1 after a full step;
                       # after a shortened one, a trust-region test of the full step: r = actual / predicted merit
                       # decrease at alpha = 1; rho x 10 if r < rho_ratio_low, x 0.1 if r > rho_ratio_high, else kept;
@@ -28,6 +30,8 @@ soc_max: 4            # line_search=filter: second-order corrections of a reject
 filter_fallback: true # line_search=filter: when the filter accepts no step, the merit's Armijo test decides
 filter_restoration: false  # line_search=filter: when no rho <= rho_max passes the inertia test or no step is accepted,
                       # IPOPT's feasibility restoration phase (solvers/feasibility_restoration.py), then fresh multipliers
+filter_restoration_multiplier_max: 0.0  # filter_restoration: also restore (at theta > theta_min) when |lambda|_inf exceeds this
+                      # at the iterate (a degenerate linearization, e.g. near a kinematic singularity); 0 = off
 proximal_center: bcl  # bcl (lambda^k, mu by the BCL rule, paper II-C) | every_step (lambda^k <- lambda each iteration,
                       # mu = mu_init throughout: SQP with the dual regularization 1/mu)
 hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)

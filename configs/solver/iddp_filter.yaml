@@ -12,6 +12,12 @@
 #                                 passes the inertia test) or accepted: Levenberg-Marquardt steps on ||c||^2
 #                                 until the filter accepts the point, then fresh multipliers and rho = rho_init
 #                                 (solvers/feasibility_restoration.py; PROTOCOL.md, "A ninth round")
+#   filter_restoration_multiplier_max: 1.0e+6   restoration also when |lambda|_inf exceeds this at an infeasible
+#                                 iterate (a degenerate linearization near a kinematic singularity; PROTOCOL.md,
+#                                 "A tenth round"; |lambda| <= 250 at the UR5 solutions)
+#   rho_increase: 8, rho_decrease: 0.333   IPOPT's inertia-correction factors (kappa_w^+ = 8, kappa_w^- = 1/3) in
+#                                 place of x10 / x0.1: rho stays within 8x of the smallest value that passes the
+#                                 inertia test, so steps stay nearer Newton steps (PROTOCOL.md, "A tenth round")
 # The UR5 tasks are best solved with the variational integrator or euler_inverse (Euler's rows in inverse-dynamics
 # form; with euler's forward-dynamics rows the steps crawl: PROTOCOL.md).
 defaults:
@@ -26,3 +32,6 @@ line_search: filter
 soc_max: 4
 filter_fallback: true
 filter_restoration: true
+filter_restoration_multiplier_max: 1.0e+6
+rho_increase: 8.0
+rho_decrease: 0.3333333333333333

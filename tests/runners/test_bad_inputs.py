@@ -57,7 +57,7 @@ BATTERY = [
     (["solver.max_iter=-5"], ["solver.max_iter", "integer >= 0", "-5"]),
     (["solver.max_iter=2.5"], ["solver.max_iter", "integer", "2.5"]),
     (["solver.tol_primal=nan"], ["solver.tol_primal", "nan"]),
-    (["+solver.rho_increase=1"], ["solver.rho_increase", "> 1"]),
+    (["solver.rho_increase=1"], ["solver.rho_increase", "> 1"]),
     (["solver.mu_max=1"], ["solver.mu_max", ">= 10"]),
     (["solver.compile=maybe"], ["solver.compile", "true or false", "'maybe'"]),
     (["solver.merit=foo"], ["solver.merit", "'foo'"]),

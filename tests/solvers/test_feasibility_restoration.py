@@ -10,7 +10,7 @@ from problems import acrobot
 from problems.lq import lq_ocp, random_lq
 from problems.spec import initial_guess, transcribe
 from solvers import iddp
-from solvers.feasibility_restoration import FeasibilityRestoration
+from solvers.feasibility_restoration import FeasibilityRestoration, multipliers_exceed
 from solvers.filter_line_search import FilterLineSearch
 
 
@@ -105,5 +105,37 @@ def test_a_solve_forced_into_restoration_converges(integrator, dt):
     res = iddp.solve(ocp, *initial_guess(spec, ocp), opt)
     assert res.status == "converged"
     assert sum(1 for e in res.trace if e.get("restoration")) >= 1
+    v = ocp.values(res.xs, res.us)
+    assert max(np.abs(v.c).max(), np.abs(v.cT).max()) <= opt.tol_primal
+
+
+def test_the_multiplier_bound_of_restoration():
+    """``filter_restoration_multiplier_max``: ‖(λ, λ_N)‖∞ strictly above the bound, never with bound 0."""
+    lams, lamT = np.array([[1.0, -3.0], [0.5, 2.0]]), np.array([-2.5])
+    assert multipliers_exceed(lams, lamT, 2.9) and not multipliers_exceed(lams, lamT, 3.0)
+    assert multipliers_exceed(np.zeros((2, 2)), lamT, 2.0)  # the terminal multipliers count too
+    assert not multipliers_exceed(1e300 * lams, lamT, 0.0)  # 0: off
+    with pytest.raises(ValueError, match="solver.filter_restoration_multiplier_max"):
+        iddp.IDDPOptions(line_search="filter", filter_restoration_multiplier_max=1e6).validate()  # no restoration
+    with pytest.raises(ValueError, match="solver.filter_restoration_multiplier_max"):
+        iddp.IDDPOptions(line_search="filter", filter_restoration=True,
+                         filter_restoration_multiplier_max=-1.0).validate()
+
+
+def test_large_multipliers_send_the_solve_to_restoration():
+    """With a bound far below the acrobot's multipliers, every iterate above θ_min whose multipliers exceed it
+    goes to restoration (which ends with λ = 0), and the solve still converges: below θ_min the bound no longer
+    applies and the SQP steps finish."""
+    spec = acrobot.build()
+    ocp = transcribe(spec, SemiImplicitEulerInverseDynamics(), 0.05, compile=False)
+    bound = 1.0
+    opt = iddp.IDDPOptions(line_search="filter", proximal_center="every_step", mu_init=1e6, filter_restoration=True,
+                           filter_restoration_multiplier_max=bound, compile=False)
+    res = iddp.solve(ocp, *initial_guess(spec, ocp), opt)
+    assert res.status == "converged"
+    assert sum(1 for e in res.trace if e.get("restoration")) >= 1
+    unbounded = iddp.solve(ocp, *initial_guess(spec, ocp), iddp.replace(opt, filter_restoration_multiplier_max=0.0))
+    assert not any(e.get("restoration") for e in unbounded.trace)  # the bound, not a failed step, sent it there
+    assert np.abs(res.lams).max() > bound  # the bound was not met by the solution: it did bind on the way
     v = ocp.values(res.xs, res.us)
     assert max(np.abs(v.c).max(), np.abs(v.cT).max()) <= opt.tol_primal
