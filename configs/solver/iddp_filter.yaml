@@ -14,7 +14,7 @@
 #                                 (solvers/feasibility_restoration.py; PROTOCOL.md, "A ninth round")
 #   filter_restoration_multiplier_max: 1.0e+6   restoration also when |lambda|_inf exceeds this at an infeasible
 #                                 iterate (a degenerate linearization near a kinematic singularity; PROTOCOL.md,
-#                                 "A tenth round"; |lambda| <= 250 at the UR5 solutions)
+#                                 "A tenth round"; |lambda|_inf <= 522 at 60 solved UR5 runs, median 24)
 #   rho_increase: 8, rho_decrease: 0.333   IPOPT's inertia-correction factors (kappa_w^+ = 8, kappa_w^- = 1/3) in
 #                                 place of x10 / x0.1: rho stays within 8x of the smallest value that passes the
 #                                 inertia test, so steps stay nearer Newton steps (PROTOCOL.md, "A tenth round")
