@@ -29,13 +29,13 @@ import numpy as np
 def multipliers_exceed(lams: np.ndarray, lamT: np.ndarray, bound: float) -> bool:
     """Whether ``‖(λ, λ_N)‖∞ > bound`` (``bound = 0``: never), the trigger of ``filter_restoration_multiplier_max``.
 
-    At an infeasible point whose constraint Jacobian is (nearly) rank deficient, e.g. a UR5 configuration near a
-    kinematic singularity, the linearization of eq. (17) is inconsistent; with the dual regularization 1/μ its
-    multipliers grow to about μ times the residual outside the Jacobian's range (measured on the `workspace`
-    protocol: the terminal rows' to 10⁷ at μ = 10⁸, against ‖λ‖∞ ≤ 522 at 60 solved runs, median 24). ``λ·F''`` with them then
-    decides every step, steps shrink to α ~ 10⁻³, and the iterate crawls without ever failing the line search
-    that would start restoration. IPOPT has the same test as a heuristic (``expect_infeasible_problem_ytol``);
-    restoration ends with λ = 0."""
+    At an infeasible point whose constraint Jacobian is (nearly) rank deficient, e.g. a UR5 configuration near
+    a kinematic singularity, the linearization of eq. (17) is inconsistent; with the dual regularization 1/μ
+    its multipliers grow to about μ times the residual outside the Jacobian's range (measured on the
+    `workspace` protocol: the terminal rows' to 10⁷ at μ = 10⁸, against ‖λ‖∞ ≤ 522 at 60 solved runs, median
+    24). ``λ·F''`` with them then decides every step, steps shrink to α ~ 10⁻³, and the iterate crawls without
+    ever failing the line search that would start restoration. IPOPT has the same test as a heuristic
+    (``expect_infeasible_problem_ytol``); restoration ends with λ = 0."""
     return bound > 0 and max(float(np.abs(lams).max(initial=0.0)), float(np.abs(lamT).max(initial=0.0))) > bound
 
 
