@@ -51,13 +51,11 @@ class FeasibilityRestoration:
         self.active = False
         self.theta_R = None
         self.zeta = zeta_init
-        self.count = 0  #: restoration phases entered in this solve
 
     def begin(self, theta: float, phi: float, filt) -> None:
         """Enter restoration at the iterate ``(θ, φ)``: its entry goes into the filter (IPOPT)."""
         filt.entries.append((theta, phi))
         self.active, self.theta_R, self.zeta = True, theta, self.zeta_init
-        self.count += 1
 
     def done(self, theta: float, phi: float, filt) -> bool:
         """Whether the restored point ends the phase: θ ≤ κ_R θ_R and the filter does not dominate it."""
@@ -73,7 +71,7 @@ class FeasibilityRestoration:
         zeros, zerosT = np.zeros((N, nc)), np.zeros(d.cT.shape[0])
         feas = replace(d, H=np.zeros_like(d.H), lx=np.zeros_like(d.lx), lu=np.zeros_like(d.lu),
                        hx=np.zeros_like(d.hx), hxx=np.zeros_like(d.hxx))
-        phi0 = 0.5 * (np.vdot(d.c, d.c) + np.vdot(d.cT, d.cT) + np.vdot(dx0, dx0))
+        phi0 = _half_squared_infeasibility(d, dx0)
         while self.zeta <= self.zeta_max:
             bp = be.backward(feas, zeros, zeros, zerosT, zerosT, 1.0, self.zeta)
             if bp is None:  # H = 0: only round-off fails the test; a larger ζ is the answer anyway
@@ -87,8 +85,7 @@ class FeasibilityRestoration:
             alpha = 1.0
             while alpha >= alpha_min and slope < 0.0:
                 v = be.trial(alpha)
-                dx0_t = be.accepted()[2]
-                phi = 0.5 * (np.vdot(v.c, v.c) + np.vdot(v.cT, v.cT) + np.vdot(dx0_t, dx0_t))
+                phi = _half_squared_infeasibility(v, be.accepted()[2])
                 if np.isfinite(phi) and phi <= phi0 + self.armijo * alpha * slope:
                     self.zeta = (max(self.zeta_min, self.zeta * self.zeta_decrease) if alpha == 1.0
                                  else self.zeta * self.zeta_increase)
@@ -96,3 +93,8 @@ class FeasibilityRestoration:
                 alpha *= beta
             self.zeta *= self.zeta_increase
         return None
+
+
+def _half_squared_infeasibility(values, dx0: np.ndarray) -> float:
+    """½‖c‖² over the stage rows, the terminal rows and the initial-state residual: what restoration minimizes."""
+    return 0.5 * float(np.vdot(values.c, values.c) + np.vdot(values.cT, values.cT) + np.vdot(dx0, dx0))

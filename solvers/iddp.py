@@ -524,8 +524,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         v0 = be.merit(d, lam_k, lamT_k, bcl.mu, (lams, lamT, lams, lamT) if pd else None)
         alpha, bp = None, None
         theta_k = filt.theta(d, dx0) if resto is not None else None  # the iterate's θ, if restoration may start
-        if resto is not None and not resto.active and filt.infeasible(theta_k) \
-                and multipliers_exceed(lams, lamT, opt.filter_restoration_multiplier_max):
+        restorable = resto is not None and not resto.active and filt.infeasible(theta_k)  # restoration may begin here
+        if restorable and multipliers_exceed(lams, lamT, opt.filter_restoration_multiplier_max):
             resto.begin(theta_k, d.total_cost, filt)  # a degenerate linearization: no step of eq. (17) from here
         while rho <= opt.rho_max and not (resto is not None and resto.active):
             t0 = clock.tic()
@@ -584,10 +584,10 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
             if alpha is not None:
                 ratio = (be if linear_step else nonlinear).full_step_ratio  # of the step taken
                 break
-            if resto is not None and filt.infeasible(theta_k):
+            if restorable:
                 break  # a rejected step goes to restoration, not to a larger ρ
             rho *= opt.rho_increase
-        if alpha is None and resto is not None and not resto.active and filt.infeasible(theta_k):
+        if alpha is None and restorable and not resto.active:
             resto.begin(theta_k, d.total_cost, filt)  # no step, or no ρ ≤ rho_max passes
         if resto is not None and resto.active:
             t0 = clock.tic()
