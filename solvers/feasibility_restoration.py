@@ -9,10 +9,15 @@ what the `workspace` failures of ``solver=iddp_filter`` lack: there the multipli
 grow to ~10⁷ while ‖c‖ stays at 0.1–0.5, ``λ·F''`` with them, until no ρ ≤ `rho_max` passes the inertia
 test (IPOPT, on the same rows, ends such a phase in its restoration and then converges).
 
-The restoration step is eq. (17) with no cost and no multipliers (``H = 0``, ``ℓ = h = 0``,
-``λ = λᵏ = 0``, ``μ = 1``, ``ρ = ζ``): the stage-wise Levenberg–Marquardt step of
-``min_δ ½‖c + Cδ‖² + ½ζ‖δ‖²`` over every stage row, the terminal rows and the initial-state residual
-(which the rollout closes), on the same multiple-shooting structure and the same backward pass.
+The restoration step is eq. (17) with no cost and no multipliers (``ℓ = h = 0``, ``λ = λᵏ = 0``, ``μ = 1``,
+``ρ = ζ``): the stage-wise Levenberg–Marquardt step of ``min_δ ½‖c + Cδ‖² + ½δᵀHδ + ½ζ‖δ‖²`` over every
+stage row, the terminal rows and the initial-state residual (which the rollout closes), on the same
+multiple-shooting structure and the same backward pass. ``hessian="gauss_newton"``: ``H = 0`` (the
+Gauss–Newton model of ½‖c‖²); ``hessian="exact"``: ``H = Σᵢ cᵢ∇²cᵢ``, so the model is Newton's for ½‖c‖²
+(IPOPT's restoration problem has its exact Hessian too). A Gauss–Newton restoration stops at points where
+``Cᵀc ≈ 0`` with ``c ≠ 0`` that the curvature term lets it leave (measured: PROTOCOL.md, "An eleventh round").
+``Σᵢ cᵢ∇²cᵢ`` comes from the OCP's derivatives with the constraint values as multipliers, less those with zero
+multipliers (the cost's Hessian): two derivative evaluations per restoration step.
 It backtracks on ``½‖c‖²`` (Armijo); ζ falls ×``zeta_decrease`` after a full step and rises
 ×``zeta_increase`` after a shortened or failed one. The caller (`solvers/iddp.py`) enters it only from a
 point with θ > θ_min (`FilterLineSearch.infeasible`): at a nearly feasible point there is nothing to restore,
@@ -24,6 +29,8 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+
+from problems import validation as check
 
 
 def multipliers_exceed(lams: np.ndarray, lamT: np.ndarray, bound: float) -> bool:
@@ -46,7 +53,11 @@ class FeasibilityRestoration:
     armijo = 1e-4  #: sufficient decrease of ½‖c‖²
     zeta_decrease, zeta_increase = 0.1, 10.0
 
-    def __init__(self, zeta_init: float = 1e-4, zeta_min: float = 1e-10, zeta_max: float = 1e8):
+    HESSIANS = ("gauss_newton", "exact")
+
+    def __init__(self, hessian: str = "gauss_newton", zeta_init: float = 1e-4, zeta_min: float = 1e-10,
+                 zeta_max: float = 1e8):
+        self.hessian = check.choice("solver.filter_restoration_hessian", hessian, self.HESSIANS)
         self.zeta_init, self.zeta_min, self.zeta_max = zeta_init, zeta_min, zeta_max
         self.active = False
         self.theta_R = None
@@ -69,8 +80,17 @@ class FeasibilityRestoration:
         (which is ``be.accepted()``), or None when no ζ ≤ zeta_max gives a decrease of ½‖c‖²."""
         N, nc = d.c.shape
         zeros, zerosT = np.zeros((N, nc)), np.zeros(d.cT.shape[0])
-        feas = replace(d, H=np.zeros_like(d.H), lx=np.zeros_like(d.lx), lu=np.zeros_like(d.lu),
-                       hx=np.zeros_like(d.hx), hxx=np.zeros_like(d.hxx))
+        if self.hessian == "exact":
+            # Σᵢ cᵢ∇²cᵢ = H(λ = c) − H(λ = 0); copies first: a fused evaluator overwrites d's arrays in place
+            d = replace(d, c=d.c.copy(), cT=d.cT.copy(), Cx=d.Cx.copy(), Cu=d.Cu.copy(), Cy=d.Cy.copy(),
+                        CT=d.CT.copy())
+            cost_only = be.derivatives(xs, us, zeros, zerosT)
+            H0, hxx0 = cost_only.H.copy(), cost_only.hxx.copy()
+            with_c = be.derivatives(xs, us, d.c, d.cT)
+            H, hxx = with_c.H - H0, with_c.hxx - hxx0
+        else:
+            H, hxx = np.zeros_like(d.H), np.zeros_like(d.hxx)
+        feas = replace(d, H=H, lx=np.zeros_like(d.lx), lu=np.zeros_like(d.lu), hx=np.zeros_like(d.hx), hxx=hxx)
         phi0 = _half_squared_infeasibility(d, dx0)
         while self.zeta <= self.zeta_max:
             bp = be.backward(feas, zeros, zeros, zerosT, zerosT, 1.0, self.zeta)

@@ -72,10 +72,15 @@ class IDDPOptions(SolverOptions):
     mu_dynamics_factor: float = 1.0  #: penalty of the dynamics rows μ_dyn = factor·μ (1: one μ for all rows, as the paper)
     multiplier_update: str = "newton"  #: inner λ after a step: "newton" (λ + αδλ, eq. 13) or "primal" (λᵏ + μc)
     dynamics_row_scaling: str = "none"  #: "none" | "jacobian": dynamics rows equilibrated by their ∂F/∂y at the first iterate (`dynamics_row_scale`)
-    line_search: str = "armijo"  #: "armijo": backtracking on the merit (eq. 23) | "filter": IPOPT's filter on (θ = ‖c‖₁, φ = f) (solvers/filter_line_search.py; linear rollout only)
+    line_search: str = "armijo"  #: "armijo": backtracking on the merit (eq. 23) | "filter": IPOPT's filter on (θ = ‖c‖, φ = f) (solvers/filter_line_search.py; linear rollout only)
+    filter_theta_norm: str = "l1"  #: line_search=filter: the norm of the infeasibility θ, "l1" (IPOPT's ‖c‖₁) or "l2" (‖c‖₂, whose square the restoration phase minimizes)
+    filter_theta_max_factor: float = 1e4  #: line_search=filter: θ_max = factor · max(1, θ at the first iterate); no trial point beyond it is accepted (IPOPT: 10⁴)
+    filter_max_resets: int = 0  #: line_search=filter: IPOPT's filter reset heuristic, at most this many resets per solve (IPOPT: 5; 0 = off)
+    filter_reset_trigger: int = 5  #: line_search=filter: reset after this many successive iterations whose last rejected trial the filter alone rejected (IPOPT: 5)
     soc_max: int = 4  #: line_search=filter: at most this many second-order corrections of a rejected full step (IPOPT's default)
     filter_fallback: bool = True  #: line_search=filter: when the filter accepts no step, the merit's Armijo test decides and the filter restarts
     filter_restoration: bool = False  #: line_search=filter: when no ρ ≤ rho_max passes the inertia test, or no step length is accepted (after the fallback, if on), at a point with θ > θ_min, IPOPT's way out: a feasibility restoration phase (solvers/feasibility_restoration.py), then fresh multipliers and ρ = rho_init
+    filter_restoration_hessian: str = "gauss_newton"  #: filter_restoration: the model of ½‖c‖² in a restoration step, "gauss_newton" (CᵀC) or "exact" (CᵀC + Σ cᵢ∇²cᵢ: two more derivative evaluations per restoration step)
     filter_restoration_multiplier_max: float = 0.0  #: filter_restoration: also enter restoration (at θ > θ_min) when ‖λ‖∞ exceeds this at the iterate: multipliers that large mean a degenerate linearization (e.g. the UR5's kinematic singularities), whose step λ·F'' then governs; restoration ends with λ = 0. 0 = off
     proximal_center: str = "bcl"  #: "bcl": λᵏ and μ by the BCL rule (paper §II-C) | "every_step": λᵏ ← λ at every iteration and μ = mu_init throughout (SQP with the dual regularization 1/μ of eq. 17)
     merit: str = "al"  #: line-search merit: "al" (eq. 23, primal AL) or "pdal" (primal–dual AL of Gill & Robinson, §II-C)
@@ -102,9 +107,14 @@ class IDDPOptions(SolverOptions):
         if self.proximal_center not in ("bcl", "every_step"):
             raise ValueError(f"solver.proximal_center must be 'bcl' or 'every_step', got {self.proximal_center!r}")
         check.integer("solver.soc_max", self.soc_max, ge=0)
+        check.choice("solver.filter_theta_norm", self.filter_theta_norm, FilterLineSearch.NORMS)
+        check.real("solver.filter_theta_max_factor", self.filter_theta_max_factor, gt=1)
+        check.integer("solver.filter_max_resets", self.filter_max_resets, ge=0)
+        check.integer("solver.filter_reset_trigger", self.filter_reset_trigger, ge=1)
         check.boolean("solver.filter_fallback", self.filter_fallback)
         check.boolean("solver.filter_restoration", self.filter_restoration)
         check.real("solver.filter_restoration_multiplier_max", self.filter_restoration_multiplier_max, ge=0)
+        check.choice("solver.filter_restoration_hessian", self.filter_restoration_hessian, FeasibilityRestoration.HESSIANS)
         if self.filter_restoration_multiplier_max > 0 and not self.filter_restoration:
             raise ValueError("solver.filter_restoration_multiplier_max > 0 needs solver.filter_restoration=true")
         if self.filter_restoration and self.line_search != "filter":
@@ -463,10 +473,11 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     # step that changes the set is the kink's, which no ρ reduces (measured: ρ then stays high for
     # hundreds of iterations), so the ratio rule applies to equality-constrained problems only
     ratio_rule = opt.rho_update == "unit_ratio" and boxes is None
-    filt = FilterLineSearch() if opt.line_search == "filter" else None
-    resto = FeasibilityRestoration() if filt is not None and opt.filter_restoration else None
+    filt = (FilterLineSearch(opt.filter_theta_norm, opt.filter_theta_max_factor, opt.filter_max_resets,
+                             opt.filter_reset_trigger) if opt.line_search == "filter" else None)
+    resto = FeasibilityRestoration(opt.filter_restoration_hessian) if filt is not None and opt.filter_restoration else None
     if filt is not None and boxes is not None:
-        raise ValueError("solver.line_search=filter measures θ = ‖c‖₁ of equality rows: the task's limits (box rows) "
+        raise ValueError("solver.line_search=filter measures θ = ‖c‖ of equality rows: the task's limits (box rows) "
                          "need solver.line_search=armijo")
     for it in range(opt.max_iter + 1):
         if opt.hessian_multipliers == "estimate":

@@ -24,12 +24,19 @@ box_model: predicted  # problems with limits: the box rows' piece in eq. (17): p
 box_model_passes: 5   # box_model=predicted: at most this many extra backward passes per step
 exact_hessian: true   # lambda . F'' terms (eq. 9); false = Gauss-Newton
 merit: al             # al (eq. 23) | pdal (primal-dual AL)
-line_search: armijo   # armijo (backtracking on the merit, eq. 23) | filter (IPOPT's filter on ||c||_1 and f, linear rollout
-                      # only; solvers/filter_line_search.py; solver=iddp_filter)
+line_search: armijo   # armijo (backtracking on the merit, eq. 23) | filter (IPOPT's filter on theta = ||c|| and f, linear
+                      # rollout only; solvers/filter_line_search.py; solver=iddp_filter)
+filter_theta_norm: l1 # line_search=filter: the norm of theta, l1 (IPOPT's) | l2 (the norm whose square restoration minimizes)
+filter_theta_max_factor: 1.0e+4  # line_search=filter: theta_max = factor * max(1, theta at the first iterate) (IPOPT: 1e4)
+filter_max_resets: 0  # line_search=filter: IPOPT's filter reset heuristic, at most this many resets per solve (IPOPT: 5; 0 = off)
+filter_reset_trigger: 5  # line_search=filter: reset after this many successive iterations whose last rejected trial was
+                      # rejected by the filter alone (it decreased theta or f enough against the iterate) (IPOPT: 5)
 soc_max: 4            # line_search=filter: second-order corrections of a rejected full step (IPOPT's default)
 filter_fallback: true # line_search=filter: when the filter accepts no step, the merit's Armijo test decides
 filter_restoration: false  # line_search=filter: when no rho <= rho_max passes the inertia test or no step is accepted,
                       # IPOPT's feasibility restoration phase (solvers/feasibility_restoration.py), then fresh multipliers
+filter_restoration_hessian: gauss_newton  # filter_restoration: the model of 1/2 ||c||^2 in a restoration step, gauss_newton
+                      # (C^T C) | exact (C^T C + sum_i c_i c_i'': two more derivative evaluations per restoration step)
 filter_restoration_multiplier_max: 0.0  # filter_restoration: also restore (at theta > theta_min) when |lambda|_inf exceeds this
                       # at the iterate (a degenerate linearization, e.g. near a kinematic singularity); 0 = off
 proximal_center: bcl  # bcl (lambda^k, mu by the BCL rule, paper II-C) | every_step (lambda^k <- lambda each iteration,

@@ -64,6 +64,67 @@ def test_restoration_step_is_the_levenberg_marquardt_step(seed):
     assert after < 1e-3 * before
 
 
+def _assembled_jacobian(d, nu, ndx) -> np.ndarray:
+    """The stage and terminal rows' Jacobian in ``z = (δu₀, δx₁, …, δu_{N−1}, δx_N)`` (δx₀ = 0)."""
+    N, nc = d.c.shape
+    J = np.zeros((N * nc + d.CT.shape[0], N * (nu + ndx)))
+    for t in range(N):
+        rows, col = slice(t * nc, (t + 1) * nc), t * (nu + ndx)
+        J[rows, col:col + nu], J[rows, col + nu:col + nu + ndx] = d.Cu[t], d.Cy[t]
+        if t > 0:
+            J[rows, col - ndx:col] = d.Cx[t]
+    J[N * nc:, -ndx:] = d.CT
+    return J
+
+
+def test_exact_restoration_step_is_newtons_step_on_the_squared_infeasibility():
+    """``hessian="exact"``: on the acrobot (nonlinear rows) the step must solve (JᵀJ + Σcᵢ∇²cᵢ + ζI)z = −Jᵀc, with
+    Σcᵢ∇²cᵢ = ∂(J(z)ᵀc₀)/∂z taken here by central differences of the assembled Jacobian (independent of the
+    λ·c'' evaluation the solver uses). Tolerance: cond(G) × the differences' error, estimated by Richardson
+    (h against 2h), plus round-off."""
+    spec = acrobot.build()
+    ocp = transcribe(spec, SemiImplicitEulerInverseDynamics(), 0.1, compile=False)
+    xs, us = initial_guess(spec, ocp)
+    rng = np.random.default_rng(3)
+    xs = xs + 0.3 * rng.standard_normal(xs.shape)
+    xs[0] = ocp.x0  # δx₀ = 0: no cross term with the initial state in the model
+    us = us + rng.standard_normal(us.shape)
+    be = iddp.ReferenceBackend(ocp, iddp.IDDPOptions(compile=False))
+    N, nu, ndx = ocp.N, ocp.nu, ocp.space.ndx
+    zeros, zerosT = np.zeros((N, ocp.nc)), np.zeros(ocp.nT)
+    d = be.derivatives(xs, us, zeros, zerosT)
+    c0, J = np.concatenate([d.c.ravel(), d.cT]), _assembled_jacobian(d, nu, ndx)
+
+    def jtc(z):  # J(z)ᵀc₀ at the point z (δx₀ = 0)
+        steps = z.reshape(N, nu + ndx)
+        xz, uz = xs.copy(), us + steps[:, :nu]
+        xz[1:] += steps[:, nu:]
+        return _assembled_jacobian(be.derivatives(xz, uz, zeros, zerosT), nu, ndx).T @ c0
+
+    nz = J.shape[1]
+    def fd(h):
+        return np.column_stack([(jtc(h * e) - jtc(-h * e)) / (2 * h) for e in np.eye(nz)])
+    S_h, S_2h = fd(1e-4), fd(2e-4)
+    S = 0.5 * (S_h + S_h.T)
+    zeta = 1e-2
+    G = J.T @ J + S + zeta * np.eye(nz)
+    assert np.linalg.eigvalsh(G).min() > 0  # the model is convex here: no ζ increase in the step
+    z = -np.linalg.solve(G, J.T @ c0)
+    resto = FeasibilityRestoration("exact", zeta_init=zeta)
+    resto.zeta = zeta
+    out = resto.step(be, d, np.zeros(ndx), xs, us, alpha_min=1e-6, beta=0.5)
+    # the full step at the first ζ was accepted (ζ then falls): the accepted point is that step
+    assert out is not None and out[1] == 1.0 and resto.zeta == pytest.approx(zeta * resto.zeta_decrease)
+    xt, ut, _ = be.accepted()
+    step = np.concatenate([np.concatenate([ut[t] - us[t], xt[t + 1] - xs[t + 1]]) for t in range(N)])
+    fd_err = np.abs(S_h - S_2h).max() / 3  # Richardson: the error of S_h is about (S_2h − S_h)/3
+    tol = np.linalg.cond(G) * (fd_err / np.abs(G).max() + 100 * np.finfo(float).eps) * np.abs(z).max()
+    assert np.abs(S).max() > 1e3 * fd_err  # the curvature term is there, well above the differences' error
+    np.testing.assert_allclose(step, z, rtol=0, atol=tol)
+    gn = np.linalg.solve(J.T @ J + zeta * np.eye(nz), -J.T @ c0)
+    assert np.abs(gn - z).max() > 1e3 * tol  # and it changes the step: the Gauss–Newton step is another one
+
+
 def test_restoration_ends_where_ipopt_ends_it():
     """θ ≤ κ_R·θ_R at a point no filter entry dominates; the entry of the iterate where restoration began is
     in the filter."""
@@ -85,6 +146,10 @@ def test_restoration_ends_where_ipopt_ends_it():
 
 
 def test_restoration_option_is_checked():
+    with pytest.raises(ValueError, match="solver.filter_restoration_hessian"):
+        iddp.IDDPOptions(line_search="filter", filter_restoration=True, filter_restoration_hessian="bfgs").validate()
+    with pytest.raises(ValueError, match="solver.filter_restoration_hessian"):
+        FeasibilityRestoration("newton")
     with pytest.raises(ValueError, match="solver.filter_restoration"):
         iddp.IDDPOptions(filter_restoration=True).validate()  # line_search=armijo
     with pytest.raises(ValueError, match="solver.filter_restoration"):
