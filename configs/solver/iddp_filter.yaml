@@ -4,12 +4,21 @@
 #                                 the Newton (SQP) step of the KKT system with the dual regularization 1/mu
 #   mu_init: 1.0e+8               so 1/mu = 1e-8, close to an exact constraint linearization (with restoration:
 #                                 workspace held-out 743/800 against 717/800 at 1e6; paper 799/800 against 796/800)
-#   line_search: filter           IPOPT's filter on (theta = ||c||_1, phi = f), its constants and switching rule
+#   line_search: filter           IPOPT's filter on (theta, phi = f), its constants and switching rule
 #                                 (solvers/filter_line_search.py)
+#   filter_theta_norm: l2         theta = ||c||_2, the norm whose square restoration minimizes, in place of IPOPT's
+#                                 ||c||_1 (PROTOCOL.md, "An eleventh round")
+#   filter_theta_max_factor: 100  theta_max = 100 max(1, theta_0) in place of IPOPT's 1e4 for ||c||_1: with ||c||_2 and the
+#                                 residual spread over the 18N + 9 rows, IPOPT's l1 bound reads ~2e2-2e3 theta_0 here;
+#                                 runs under 1e4 ran off to ||c|| ~ 1e3 (PROTOCOL.md, "An eleventh round")
+#   filter_max_resets: 5          IPOPT's filter reset heuristic (max_filter_resets 5, filter_reset_trigger 5): after 5
+#                                 successive iterations whose last rejected trial only the filter rejected, the filter
+#                                 is emptied, at most 5 times (PROTOCOL.md, "An eleventh round")
 #   soc_max: 4                    IPOPT's second-order corrections of a rejected full step
 #   filter_fallback: true         when the filter accepts no step length the AL merit's Armijo test decides
 #   filter_restoration: true      IPOPT's restoration phase when no step can be computed (no rho <= rho_max
 #                                 passes the inertia test) or accepted: Levenberg-Marquardt steps on ||c||^2
+#                                 (filter_restoration_hessian: exact, Newton's model of it, with sum_i c_i c_i'')
 #                                 until the filter accepts the point, then fresh multipliers and rho = rho_init
 #                                 (solvers/feasibility_restoration.py; PROTOCOL.md, "A ninth round")
 #   filter_restoration_multiplier_max: 1.0e+6   restoration also when |lambda|_inf exceeds this at an infeasible
@@ -29,9 +38,13 @@ mu_dynamics_factor: 1.0
 proximal_center: every_step
 mu_init: 1.0e+8
 line_search: filter
+filter_theta_norm: l2
+filter_theta_max_factor: 100.0
+filter_max_resets: 5
 soc_max: 4
 filter_fallback: true
 filter_restoration: true
+filter_restoration_hessian: exact
 filter_restoration_multiplier_max: 1.0e+6
 rho_increase: 8.0
 rho_decrease: 0.3333333333333333
