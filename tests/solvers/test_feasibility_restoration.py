@@ -14,24 +14,27 @@ from solvers.feasibility_restoration import FeasibilityRestoration, multipliers_
 from solvers.filter_line_search import FilterLineSearch
 
 
+def _assembled_jacobian(d, nu, ndx) -> np.ndarray:
+    """The stage and terminal rows' Jacobian in ``z = (δu₀, δx₁, …, δu_{N−1}, δx_N)`` (δx₀ is not a variable)."""
+    N, nc = d.c.shape
+    J = np.zeros((N * nc + d.CT.shape[0], N * (nu + ndx)))
+    for t in range(N):
+        rows, col = slice(t * nc, (t + 1) * nc), t * (nu + ndx)
+        J[rows, col:col + nu], J[rows, col + nu:col + nu + ndx] = d.Cu[t], d.Cy[t]
+        if t > 0:
+            J[rows, col - ndx:col] = d.Cx[t]
+    J[N * nc:, -ndx:] = d.CT
+    return J
+
+
 def _dense_lm_step(d, dx0, zeta):
     """``z = −(JᵀJ + ζI)⁻¹Jᵀr₀`` over ``z = (δu₀, δx₁, …, δu_{N−1}, δx_N)`` with ``δx₀ = dx0`` fixed:
     the same linear least-squares problem, assembled densely."""
-    N, nc, ndx = d.Cx.shape
-    nu, nT = d.Cu.shape[2], d.CT.shape[0]
-    nz = N * (nu + ndx)
-    J, r0 = np.zeros((N * nc + nT, nz)), np.concatenate([d.c.ravel(), d.cT])
-    col = lambda t: t * (nu + ndx)  # noqa: E731 — δu_t at col(t), δx_{t+1} at col(t) + nu
-    for t in range(N):
-        rows = slice(t * nc, (t + 1) * nc)
-        J[rows, col(t):col(t) + nu] = d.Cu[t]
-        J[rows, col(t) + nu:col(t) + nu + ndx] = d.Cy[t]
-        if t == 0:
-            r0[rows] += d.Cx[0] @ dx0
-        else:
-            J[rows, col(t - 1) + nu:col(t - 1) + nu + ndx] = d.Cx[t]
-    J[N * nc:, col(N - 1) + nu:] = d.CT
-    G = J.T @ J + zeta * np.eye(nz)
+    nu, ndx = d.Cu.shape[2], d.Cx.shape[2]
+    J = _assembled_jacobian(d, nu, ndx)
+    r0 = np.concatenate([d.c.ravel(), d.cT])
+    r0[:d.c.shape[1]] += d.Cx[0] @ dx0  # the fixed δx₀ enters stage 0's rows
+    G = J.T @ J + zeta * np.eye(J.shape[1])
     z = -np.linalg.solve(G, J.T @ r0)
     return z, np.linalg.cond(G)
 
@@ -62,19 +65,6 @@ def test_restoration_step_is_the_levenberg_marquardt_step(seed):
     before = 0.5 * (np.vdot(d.c, d.c) + np.vdot(d.cT, d.cT) + np.vdot(dx0, dx0))
     after = 0.5 * (np.vdot(v.c, v.c) + np.vdot(v.cT, v.cT))
     assert after < 1e-3 * before
-
-
-def _assembled_jacobian(d, nu, ndx) -> np.ndarray:
-    """The stage and terminal rows' Jacobian in ``z = (δu₀, δx₁, …, δu_{N−1}, δx_N)`` (δx₀ = 0)."""
-    N, nc = d.c.shape
-    J = np.zeros((N * nc + d.CT.shape[0], N * (nu + ndx)))
-    for t in range(N):
-        rows, col = slice(t * nc, (t + 1) * nc), t * (nu + ndx)
-        J[rows, col:col + nu], J[rows, col + nu:col + nu + ndx] = d.Cu[t], d.Cy[t]
-        if t > 0:
-            J[rows, col - ndx:col] = d.Cx[t]
-    J[N * nc:, -ndx:] = d.CT
-    return J
 
 
 def test_exact_restoration_step_is_newtons_step_on_the_squared_infeasibility():
