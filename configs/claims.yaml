@@ -15,10 +15,16 @@ bootstrap:
 min_pairs: 3                       # a paired comparison with fewer shared instances is "inconclusive"
 
 # rows of the claims: a run is one of these when its solver is in `solvers` and its integrator matches.
-# iddp_paper pins the paper's §II choices, which are also solver=iddp's defaults: both are the paper's IDDP
+# Which solver "IDDP" is: every claim on IDDP (C1, C3-C6) is judged once per reading; a method below whose
+# solvers are [IDDP] takes the reading's solver, and its integrator through the reading's `integrators` map.
+readings:
+  default: {solver: iddp, integrators: {euler: euler_inverse}}   # the suite's default (Table I rows 1-2; its Euler
+                                                                 # row is Euler's scheme in inverse-dynamics rows)
+  paper_II: {solver: iddp_paper, integrators: {}}                # IDDP exactly as §II states it (Table I rows 3-4)
+
 methods:
-  iddp_euler: {solvers: [iddp, iddp_paper], integrator: euler}
-  iddp_variational: {solvers: [iddp, iddp_paper], integrator: variational}
+  iddp_euler: {solvers: [IDDP], integrator: euler}
+  iddp_variational: {solvers: [IDDP], integrator: variational}
   croco_euler: {solvers: [crocoddyl_fddp], integrator: euler}
   croco_rk4: {solvers: [crocoddyl_fddp], integrator: rk4}
 
@@ -50,12 +56,12 @@ C4:                                # "IDDP's power residual is below Croco's, lo
 
 C5:                                # "acrobot, variational, dt = 0.1 converges" (Fig. 1)
   problem: acrobot
-  method: {solvers: [iddp, iddp_paper], integrator: variational}
+  method: {solvers: [IDDP], integrator: variational}
   dt: 0.1
 
 C6:                                # "Solo-8 bowing converges in about 30 iterations, primal flat until the end" (Fig. 2)
   problem: solo8_bowing
-  method: {solvers: [iddp, iddp_paper], integrator: variational_constrained}
+  method: {solvers: [IDDP], integrator: variational_constrained}
   dt: 0.02                         # [s] the figure's run (configs/experiment/figure2.yaml)
   iterations: [20, 40]             # "about 30 iterations": inclusive range
   last_iterates: 2                 # "does not improve until the last two iterates"

@@ -41,6 +41,10 @@ def group_config(kind: str, name: str):
     return OmegaConf.masked_copy(cfg, [k for k in cfg if k != "defaults"])
 
 
+#: the scaling entries whose per-iteration ratio to Crocoddyl-FDDP-Euler the headline gives, and their names there
+HEADLINE_NAMES = {"iddp_euler": "IDDP-Euler", "iddp_paper_euler": "IDDP(§II)-Euler", "iddp_variational": "IDDP-variational"}
+
+
 def plugin(kind: str, name: str, overrides: dict | None = None):
     """A solver / integrator instance from its config file, with overrides."""
     return instantiate(OmegaConf.merge(group_config(kind, name), overrides or {}), kind)
@@ -349,8 +353,7 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
                      f"({sum(1 for x in r if x <= 2) / n:.0%})")
     lines += ["", "## Headline", ""]
     # one line per headline number, `key: value`, so a script can read them back
-    for lab in ("iddp_euler", "iddp_variational"):
-        name = {"iddp_euler": "IDDP-Euler", "iddp_variational": "IDDP-variational"}[lab]
+    for lab, name in HEADLINE_NAMES.items():
         for n in sorted(n for (la, n) in ratio_at if la == lab and isinstance(n, int)):
             lines.append(f"per-iteration ratio {name} / Crocoddyl-FDDP-Euler at N={n}: {ratio_at[(lab, n)]:.3f}")
             lines.append("")

@@ -5,7 +5,7 @@ or accept a step (the inertia correction exceeds its largest perturbation, or th
 length) and minimizes the infeasibility from the current point, until it reaches a point the filter
 accepts with ``θ ≤ κ_R θ_R`` (θ_R: the infeasibility where restoration began, whose entry is added to the
 filter). The optimization then restarts with fresh multipliers and no primal regularization. That is
-what the `workspace` failures of ``solver=iddp_filter`` lack: there the multipliers of a waypoint row
+what the `workspace` failures of the filter SQP (today's `solver=iddp`, then `iddp_filter`) lacked: there the multipliers of a waypoint row
 grow to ~10⁷ while ‖c‖ stays at 0.1–0.5, ``λ·F''`` with them, until no ρ ≤ `rho_max` passes the inertia
 test (IPOPT, on the same rows, ends such a phase in its restoration and then converges).
 

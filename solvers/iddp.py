@@ -478,7 +478,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
     resto = FeasibilityRestoration(opt.filter_restoration_hessian) if filt is not None and opt.filter_restoration else None
     if filt is not None and boxes is not None:
         raise ValueError("solver.line_search=filter measures θ = ‖c‖ of equality rows: the task's limits (box rows) "
-                         "need solver.line_search=armijo")
+                         "need the Armijo line search: solver=iddp_paper or solver=iddp_feasible")
     for it in range(opt.max_iter + 1):
         if opt.hessian_multipliers == "estimate":
             v = ocp.values(xs, us)

@@ -12,7 +12,7 @@ of the Python loop bit for bit (tested); only the trace's ``cost`` entry is summ
 order (it is a read-out, no decision uses it).
 
 It covers the paper's method and the options that do not change the loop's structure (the filter line
-search and the every-step proximal centre of `solver=iddp_filter` are not among them):
+search and the every-step proximal centre of the default `solver=iddp` are not among them: it runs the Python loop):
 linear rollout (eq. 13), AL or PDAL merit, either ρ rule, exact or Gauss–Newton Hessian, any
 integrator and state manifold, compiled stage functions (``compile: true``). Everything else
 (box rows, the feasible rollout, row scalings, estimated Hessian multipliers, the NumPy

@@ -12,7 +12,7 @@ bench:
   options: {}               # per-method solver overrides, e.g. {ddp_euler: {compile: true}}
   slow_entries: [ipopt_euler, ipopt_variational, fatrop_euler, fatrop_variational]   # one repetition and seeds 0-4 only
   scaling:                  # time per iteration vs N on UR5 seed 0 with the task's T (dt = T / N)
-    entries: [iddp_euler, iddp_variational, croco_euler]
+    entries: [iddp_euler, iddp_paper_euler, iddp_variational, croco_euler]   # the default IDDP and the paper's §II one
     N: [10, 20, 50, 100, 200, 500, 1000]
   solo:                     # IDDP on the Solo tasks (no peer supports the contact transcription)
     - {problem: solo8_bowing, integrator: variational_constrained, dt: 0.02}

@@ -1,6 +1,7 @@
 # @package _global_
-# Figure 2 (paper §IV): IDDP + constrained variational integrator (eq. 31, contact forces in the
-# state) on the Solo-8 "bowing" task (one run). The paper gives no time step: dt = 0.02 s, the one
+# Figure 2 (paper §IV): IDDP + constrained variational integrator (eq. 31, contact forces in the state) on the
+# Solo-8 "bowing" task: the paper's §II method (the figure's run) and the default solver=iddp (claim C6 judges both).
+# The paper gives no time step: dt = 0.02 s, the one
 # paper/PROTOCOL.md recommends (N = 50; "converged in 27 iterations", the paper says "about 30").
 defaults:
   - override /problem: solo8_bowing
@@ -15,6 +16,6 @@ solver:
 hydra:
   sweeper:
     params:
-      method: iddp_variational_constrained
+      method: iddp_paper_variational_constrained,iddp_variational_constrained   # the figure: the first (§II); claim C6: both
       dt: 0.02
       seed: 0

@@ -7,4 +7,4 @@ defaults:
   - override /integrator: euler
 # how the tables show this method (runners/reporting/tables.py reads it; not part of any record): the row label, the
 # integrator column, the group (paper: the paper's rows of Tables I-III | peer: the report's extra rows), the order
-table_row: {label: "Croco", integrator_label: Euler, group: paper, order: 3}
+table_row: {label: "Croco", integrator_label: Euler, group: paper, order: 5}

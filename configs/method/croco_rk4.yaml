@@ -7,4 +7,4 @@ defaults:
   - override /integrator: rk4
 # how the tables show this method (runners/reporting/tables.py reads it; not part of any record): the row label, the
 # integrator column, the group (paper: the paper's rows of Tables I-III | peer: the report's extra rows), the order
-table_row: {label: "Croco", integrator_label: RK4, group: paper, order: 4}
+table_row: {label: "Croco", integrator_label: RK4, group: paper, order: 6}

@@ -1,52 +1,53 @@
-# Implicit DDP (paper §II). Defaults documented in solvers/iddp.py:IDDPOptions.
-_target_: solvers.iddp.IDDP
-compile: true         # generate C for the stage functions, cached in ~/.cache/iddp-bench (IDDP_BENCH_CACHE); gcc -O1, or -O0
-                      # above 200 000 instructions (problems/codegen.py). First use per robot+integrator+task costs 5-15 s
-                      # (UR5), 30-50 s (Solo, -O0; then 0.8-2.3x the speed of false, CasADi's virtual machine, which the
-                      # Solo experiments use); each build is printed as [codegen]
-max_iter: 500
-tol_primal: 1.0e-8    # eta*: ||c||_inf, dynamics included
-tol_dual: 1.0e-6      # eps*: ||grad L||_inf
-mu_init: 10.0         # AL penalty weight mu_0 (paper convention: L + mu/2 ||c||^2)
-mu_factor: 10.0
-mu_max: 1.0e+8
-rho_init: 1.0e-8      # primal proximal weight (eq. 22)
-rho_increase: 10.0    # factor on rho when a stage KKT matrix has the wrong inertia (or, without restoration, the line search fails)
-rho_decrease: 0.1     # factor on rho after an accepted step (rho_update: always); iddp_filter: IPOPT's 8 and 1/3
-rho_update: always    # after an accepted step: always (rho x 0.1, the paper's) | unit_ratio (x 0.1 after a full step;
-                      # after a shortened one, a trust-region test of the full step: r = actual / predicted merit
-                      # decrease at alpha = 1; rho x 10 if r < rho_ratio_low, x 0.1 if r > rho_ratio_high, else kept;
-                      # on problems with inequality rows (limits) the paper's rule: the box kinks set r, not rho)
-rho_ratio_low: 0.1
-rho_ratio_high: 0.5
-box_model: predicted  # problems with limits: the box rows' piece in eq. (17): predicted (re-chosen at the step's predicted
-                      # point, backward pass again until the pieces repeat) | current (the semismooth linearization at the iterate)
-box_model_passes: 5   # box_model=predicted: at most this many extra backward passes per step
-exact_hessian: true   # lambda . F'' terms (eq. 9); false = Gauss-Newton
-merit: al             # al (eq. 23) | pdal (primal-dual AL)
-line_search: armijo   # armijo (backtracking on the merit, eq. 23) | filter (IPOPT's filter on theta = ||c|| and f, linear
-                      # rollout only; solvers/filter_line_search.py; solver=iddp_filter)
-filter_theta_norm: l1 # line_search=filter: the norm of theta, l1 (IPOPT's) | l2 (the norm whose square restoration minimizes)
-filter_theta_max_factor: 1.0e+4  # line_search=filter: theta_max = factor * max(1, theta at the first iterate) (IPOPT: 1e4)
-filter_max_resets: 0  # line_search=filter: IPOPT's filter reset heuristic, at most this many resets per solve (IPOPT: 5; 0 = off)
-filter_reset_trigger: 5  # line_search=filter: reset after this many successive iterations whose last rejected trial was
-                      # rejected by the filter alone (it decreased theta or f enough against the iterate) (IPOPT: 5)
-soc_max: 4            # line_search=filter: second-order corrections of a rejected full step (IPOPT's default)
-filter_fallback: true # line_search=filter: when the filter accepts no step, the merit's Armijo test decides
-filter_restoration: false  # line_search=filter: when no rho <= rho_max passes the inertia test or no step is accepted,
-                      # IPOPT's feasibility restoration phase (solvers/feasibility_restoration.py), then fresh multipliers
-filter_restoration_hessian: gauss_newton  # filter_restoration: the model of 1/2 ||c||^2 in a restoration step, gauss_newton
-                      # (C^T C) | exact (C^T C + sum_i c_i c_i'': two more derivative evaluations per restoration step)
-filter_restoration_multiplier_max: 0.0  # filter_restoration: also restore (at theta > theta_min) when |lambda|_inf exceeds this
-                      # at the iterate (a degenerate linearization, e.g. near a kinematic singularity); 0 = off
-proximal_center: bcl  # bcl (lambda^k, mu by the BCL rule, paper II-C) | every_step (lambda^k <- lambda each iteration,
-                      # mu = mu_init throughout: SQP with the dual regularization 1/mu)
-hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)
-backend: numba        # numba (compiled kernels + fused CasADi calls) | numpy (the straightforward reference; same iterates)
-loop: compiled        # compiled: the whole solve in one numba call that calls the compiled stage functions (solvers/iddp_loop.py;
-                      # the Python loop's iterates bit for bit), used when compile, backend numba, the linear rollout and no
-                      # limits, row scalings, estimated multipliers or verbose printing; otherwise, and with python, the Python loop
-rollout: linear       # linear (eq. 13, the paper's) | nonlinear (feasible: F = 0 solved along the policy; solver=iddp_feasible)
-multiplier_update: newton   # newton (lambda + alpha dlambda, eq. 13) | primal (path rows: lambda^k + mu c)
-mu_dynamics_factor: 1.0     # the dynamics rows' penalty is mu_dynamics_factor x mu (1: one mu for all rows, the paper)
-dynamics_row_scaling: none  # none | jacobian (each dynamics row scaled to the largest row's |dF/dy| at the first iterate)
+# IDDP, the suite's default (paper/PROTOCOL.md, "The default: a twelfth round"): the paper's method
+# (configs/solver/iddp_paper.yaml, which documents every option) made a filter SQP. The backward pass is the
+# paper's eq. (17), the rollout the paper's linear one (eq. 13, multiple shooting); what changes is how a step
+# is accepted (rounds eight to eleven of PROTOCOL.md, where this was `solver=iddp_filter`):
+#   proximal_center: every_step   lambda^k <- lambda at every iteration, mu fixed: no BCL inner problem; the step is
+#                                 the Newton (SQP) step of the KKT system with the dual regularization 1/mu
+#   mu_init: 1.0e+8               so 1/mu = 1e-8, close to an exact constraint linearization (with restoration:
+#                                 workspace held-out 743/800 against 717/800 at 1e6; paper 799/800 against 796/800)
+#   line_search: filter           IPOPT's filter on (theta, phi = f), its constants and switching rule
+#                                 (solvers/filter_line_search.py)
+#   filter_theta_norm: l2         theta = ||c||_2, the norm whose square restoration minimizes, in place of IPOPT's
+#                                 ||c||_1 (PROTOCOL.md, "An eleventh round")
+#   filter_theta_max_factor: 100  theta_max = 100 max(1, theta_0) in place of IPOPT's 1e4 for ||c||_1: with ||c||_2 and the
+#                                 residual spread over the 18N + 9 rows, IPOPT's l1 bound reads ~2e2-2e3 theta_0 here;
+#                                 runs under 1e4 ran off to ||c|| ~ 1e3 (PROTOCOL.md, "An eleventh round")
+#   filter_max_resets: 5          IPOPT's filter reset heuristic (max_filter_resets 5, filter_reset_trigger 5): after 5
+#                                 successive iterations whose last rejected trial only the filter rejected, the filter
+#                                 is emptied, at most 5 times (PROTOCOL.md, "An eleventh round")
+#   soc_max: 4                    IPOPT's second-order corrections of a rejected full step
+#   filter_fallback: true         when the filter accepts no step length the AL merit's Armijo test decides
+#   filter_restoration: true      IPOPT's restoration phase when no step can be computed (no rho <= rho_max
+#                                 passes the inertia test) or accepted: Levenberg-Marquardt steps on ||c||^2
+#                                 (filter_restoration_hessian: exact, Newton's model of it, with sum_i c_i c_i'')
+#                                 until the filter accepts the point, then fresh multipliers and rho = rho_init
+#                                 (solvers/feasibility_restoration.py; PROTOCOL.md, "A ninth round")
+#   filter_restoration_multiplier_max: 1.0e+6   restoration also when |lambda|_inf exceeds this at an infeasible
+#                                 iterate (a degenerate linearization near a kinematic singularity; PROTOCOL.md,
+#                                 "A tenth round"; |lambda|_inf <= 522 at 60 solved UR5 runs, median 24)
+#   rho_increase: 8, rho_decrease: 0.333   IPOPT's inertia-correction factors (kappa_w^+ = 8, kappa_w^- = 1/3) in
+#                                 place of x10 / x0.1: rho stays within 8x of the smallest value that passes the
+#                                 inertia test, so steps stay nearer Newton steps (PROTOCOL.md, "A tenth round")
+# The UR5 tasks are best solved with the variational integrator or euler_inverse (Euler's rows in inverse-dynamics
+# form; with euler's forward-dynamics rows the steps crawl: PROTOCOL.md).
+# The paper's method as §II states it stays `solver=iddp_paper` and has its own rows in every table.
+# Tasks with limits (box rows) need the Armijo line search: solver=iddp_paper or solver=iddp_feasible.
+# On the UR5 tasks euler_inverse (Euler's rows in inverse-dynamics form, the same trajectories as euler) needs
+# fewer iterations than euler's forward-dynamics rows; `method=iddp_euler` uses it (PROTOCOL.md).
+defaults:
+  - iddp_paper
+  - _self_
+proximal_center: every_step
+mu_init: 1.0e+8
+line_search: filter
+filter_theta_norm: l2
+filter_theta_max_factor: 100.0
+filter_max_resets: 5
+soc_max: 4
+filter_fallback: true
+filter_restoration: true
+filter_restoration_hessian: exact
+filter_restoration_multiplier_max: 1.0e+6
+rho_increase: 8.0
+rho_decrease: 0.3333333333333333

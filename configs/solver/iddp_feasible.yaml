@@ -15,7 +15,7 @@
 #                             variational/100 ms were full steps raising the merit 10^3x. paper/PROTOCOL.md, sixth round
 # Needs F(x, u, .) = 0 to be solvable for the next state: not Solo-8 (over-determined contact rows).
 defaults:
-  - iddp
+  - iddp_paper
   - _self_
 rollout: nonlinear
 multiplier_update: primal

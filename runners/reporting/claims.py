@@ -3,7 +3,9 @@
     python -m runners.reporting.claims [--runs results/runs.parquet] [--records results/records] [--out paper/tables/claims.md]
 
 A pure function of the collected runs (`runners.reporting.collect.load_records`) and, for C6, of one
-run's trace: `evaluate(df, config, traces)` returns one `ClaimResult` per claim × protocol.
+run's trace: `evaluate(df, config, traces)` returns one `ClaimResult` per claim × protocol × reading of
+"IDDP" (``readings`` in the config: the suite's default `solver=iddp` and the paper's §II method
+`solver=iddp_paper`; C2 is a claim on Crocoddyl alone and is judged once).
 The verdict rule of every claim is written in ``paper/PROTOCOL.md`` ("Claims and verdict
 rules") and implemented here exactly; its thresholds are in ``configs/claims.yaml``.
 
@@ -41,6 +43,10 @@ YES, NO, MIXED, NOT_RUN = "yes", "no", "mixed", "not run"
 HOLDS, PARTLY, DOES_NOT_HOLD = "holds", "partly", "does not hold"
 #: protocol column of the claims on other tasks than the UR5 (protocols are readings of the UR5 task)
 TASK_DEFAULT = "— (task defaults)"
+#: IDDP column of a claim on Crocoddyl alone (C2)
+NO_READING = "—"
+#: the placeholder solver of the config's methods: the reading's solver (`read_as`)
+IDDP = "IDDP"
 
 #: the paper's sentence behind each claim (§IV)
 CLAIMS = {
@@ -65,6 +71,7 @@ class ClaimResult:
     n: int
     parts: dict[str, str] = field(default_factory=dict)  # part name → yes / no / mixed / not run
     values: dict = field(default_factory=dict)  # the numbers behind the measurement
+    reading: str = NO_READING  # which IDDP (a key of the config's `readings`)
 
 
 # -- rules (pure) ------------------------------------------------------------------------------------
@@ -131,14 +138,6 @@ def compare(a: pd.DataFrame, b: pd.DataFrame, metric: str, require_converged: bo
 
 # -- selecting runs ------------------------------------------------------------------------------------
 
-def protocol_of_name(run_name: str) -> str | None:
-    """``regularized`` for a run without overrides, ``P`` for exactly ``[protocol=P]``, else None."""
-    items = records.name_overrides(run_name)
-    if not items:
-        return "regularized"
-    return items["protocol"] if set(items) == {"protocol"} else None
-
-
 def _dt_key(dt: float) -> float:
     return round(float(dt), 9)
 
@@ -150,7 +149,7 @@ def select(df: pd.DataFrame, problem: str, method, protocol: str | None, dts=Non
         return df
     sel = df[(df["problem"] == problem) & df["solver"].isin(list(method.solvers))
              & (df["integrator"] == method.integrator)].copy()
-    protos = sel["_protocol"] if "_protocol" in sel else sel["run_name"].map(protocol_of_name)
+    protos = sel["_protocol"] if "_protocol" in sel else sel["run_name"].map(collect.protocol_of_name)
     sel = sel[protos == (protocol or "regularized")]
     sel["dt"] = sel["dt"].map(_dt_key)
     if dts is not None:
@@ -312,26 +311,59 @@ def load_config(path: str | Path = CONFIG):
     return OmegaConf.load(path)
 
 
+def read_as(cfg, reading: str):
+    """``cfg`` with every method whose solvers are the placeholder ``IDDP`` made the reading's: its solver,
+    and its integrator through the reading's ``integrators`` map (Table I's default Euler row integrates
+    Euler's scheme in inverse-dynamics rows, ``euler_inverse``)."""
+    r = cfg.readings[reading]
+    out = OmegaConf.create(OmegaConf.to_container(cfg))
+    subs = dict(r.get("integrators") or {})
+    for m in [*out.methods.values(), out.C5.method, out.C6.method]:
+        if list(m.solvers) == [IDDP]:
+            m.solvers = [str(r.solver)]
+            m.integrator = subs.get(str(m.integrator), str(m.integrator))
+    return out
+
+
 def evaluate(df: pd.DataFrame, cfg=None, traces: Mapping[str, Sequence[Mapping]] | None = None) -> list[ClaimResult]:
-    """Every claim under every protocol of ``cfg`` (C1–C4), then C5 and C6 (task defaults)."""
+    """Every claim under every protocol of ``cfg`` (C1–C4), then C5 and C6 (task defaults); the claims on
+    IDDP once per reading of ``cfg.readings``, C2 (Crocoddyl alone) once. Ordered claim, protocol, reading."""
     cfg = load_config() if cfg is None else cfg
     seeds = range(int(cfg.seeds.start), int(cfg.seeds.stop))
     if len(df):
-        df = df.assign(_protocol=df["run_name"].map(protocol_of_name))  # parsed once, not per method
+        df = df.assign(_protocol=df["run_name"].map(collect.protocol_of_name))  # parsed once, not per method
     out = []
-    for protocol in cfg.protocols:
-        runs = {name: select(df, cfg.problem, m, str(protocol), cfg.dts, seeds) for name, m in cfg.methods.items()}
-        out += [claim_c1(runs, cfg, str(protocol)), claim_c2(runs, cfg, str(protocol)),
-                claim_c3(runs, cfg, str(protocol)), claim_c4(runs, cfg, str(protocol))]
-    return out + [claim_c5(df, cfg), claim_c6(df, cfg, traces)]
+    for i, reading in enumerate(cfg.readings):
+        rc = read_as(cfg, str(reading))
+        for protocol in cfg.protocols:
+            runs = {name: select(df, rc.problem, m, str(protocol), rc.dts, seeds) for name, m in rc.methods.items()}
+            mine = [claim_c1(runs, rc, str(protocol)), claim_c3(runs, rc, str(protocol)),
+                    claim_c4(runs, rc, str(protocol))]
+            out += [_with_reading(r, str(reading)) for r in mine]
+            if i == 0:
+                out.append(claim_c2(runs, rc, str(protocol)))
+        out += [_with_reading(claim_c5(df, rc), str(reading)), _with_reading(claim_c6(df, rc, traces), str(reading))]
+    order = {"protocols": {str(p): k for k, p in enumerate([*cfg.protocols, TASK_DEFAULT])},
+             "readings": {str(r): k for k, r in enumerate([*cfg.readings, NO_READING])}}
+    return sorted(out, key=lambda r: (r.claim, order["protocols"][r.protocol], order["readings"][r.reading]))
+
+
+def _with_reading(result: ClaimResult, reading: str) -> ClaimResult:
+    result.reading = reading
+    return result
 
 
 def load_traces(df: pd.DataFrame, records_dir: str | Path, cfg=None) -> dict[str, list]:
-    """The traces the claims read (C6's run), from ``records_dir/<key>.json``; missing files are skipped."""
+    """The traces the claims read (C6's run of every reading), from ``records_dir/<key>.json``; missing files
+    are skipped."""
     cfg = load_config() if cfg is None else cfg
-    g = select(df, cfg.C6.problem, cfg.C6.method, None, dts=[cfg.C6.dt])
+    keys = []
+    for reading in cfg.readings:
+        c6 = read_as(cfg, str(reading)).C6
+        g = select(df, c6.problem, c6.method, None, dts=[c6.dt])
+        keys += list(g["key"]) if len(g) else []
     out = {}
-    for key in g["key"] if len(g) else []:
+    for key in keys:
         try:
             out[key] = json.loads((Path(records_dir) / f"{key}.json").read_text())["trace"]
         except (OSError, json.JSONDecodeError, KeyError):
@@ -342,13 +374,14 @@ def load_traces(df: pd.DataFrame, records_dir: str | Path, cfg=None) -> dict[str
 # -- rendering -------------------------------------------------------------------------------------------
 
 def markdown(results: Sequence[ClaimResult], level: float = 0.95) -> str:
-    """The claims table: claim, the paper's sentence, protocol, measurement, interval, n, verdict."""
+    """The claims table: claim, the paper's sentence, protocol, IDDP (the reading), measurement, interval, n,
+    verdict."""
     esc = lambda s: str(s).replace("|", "\\|")  # noqa: E731
-    lines = [f"| claim | the paper | protocol | measurement | {100 * level:g} % interval | n | verdict |",
-             "|---|---|---|---|---|---:|---|"]
+    lines = [f"| claim | the paper | protocol | IDDP | measurement | {100 * level:g} % interval | n | verdict |",
+             "|---|---|---|---|---|---|---:|---|"]
     for r in results:
-        lines.append("| " + " | ".join(esc(x) for x in (r.claim, CLAIMS[r.claim], r.protocol, r.measurement,
-                                                          r.interval, r.n, f"**{r.verdict}**")) + " |")
+        lines.append("| " + " | ".join(esc(x) for x in (r.claim, CLAIMS[r.claim], r.protocol, r.reading,
+                                                          r.measurement, r.interval, r.n, f"**{r.verdict}**")) + " |")
     return "\n".join(lines) + "\n"
 
 

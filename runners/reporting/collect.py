@@ -48,6 +48,20 @@ def default_options(df: pd.DataFrame) -> pd.Series:
     return ~df["run_name"].str.contains("[", regex=False)
 
 
+def protocol_of_name(run_name: str) -> str | None:
+    """``regularized`` for a run without overrides (the task YAML's defaults), ``P`` for exactly
+    ``[protocol=P]``, else None (a run with other overrides belongs to no protocol's tables)."""
+    items = records.name_overrides(run_name)
+    if not items:
+        return "regularized"
+    return items["protocol"] if set(items) == {"protocol"} else None
+
+
+def protocol_options(df: pd.DataFrame, protocol: str) -> pd.Series:
+    """Rows run under ``protocol`` with the configs' options otherwise (see `protocol_of_name`)."""
+    return df["run_name"].map(protocol_of_name) == protocol
+
+
 def record_row(rec: dict) -> dict:
     cfg, prov = rec["config"], rec["provenance"]
     row = {"key": rec["key"], "config_key": config_key(cfg), "run_name": rec["run_name"]}

@@ -45,10 +45,12 @@ class TraceFigure:
     seed: int = 0
 
 
-#: must match configs/experiment/figure{1,2}.yaml (tests/runners/test_experiments.py checks it)
-FIGURE1 = TraceFigure("figure1", "Fig. 1 — Acrobot, IDDP + variational integrator", "acrobot", "iddp", "variational", 0.1)
-FIGURE2 = TraceFigure("figure2", "Fig. 2 — Solo-8 bowing, IDDP + constrained variational integrator",
-                      "solo8_bowing", "iddp", "variational_constrained", 0.02)
+#: must match the first method of configs/experiment/figure{1,2}.yaml (tests/runners/test_experiments.py checks it):
+#: the paper's §II method, whose traces the paper's figures show
+FIGURE1 = TraceFigure("figure1", "Fig. 1 — Acrobot, IDDP (§II) + variational integrator", "acrobot", "iddp_paper",
+                      "variational", 0.1)
+FIGURE2 = TraceFigure("figure2", "Fig. 2 — Solo-8 bowing, IDDP (§II) + constrained variational integrator",
+                      "solo8_bowing", "iddp_paper", "variational_constrained", 0.02)
 TRACE_FIGURES = (FIGURE1, FIGURE2)
 
 
@@ -58,8 +60,9 @@ def select_run(df: pd.DataFrame, fig: TraceFigure, any_options: bool = False) ->
         return None
     sel = df[(df["problem"] == fig.problem) & (df["solver"] == fig.solver) & (df["integrator"] == fig.integrator)
              & (df["dt"].round(9) == round(fig.dt, 9)) & (df["seed"] == fig.seed)]
-    if not any_options:
-        sel = sel[collect.default_options(sel)]
+    if not any_options:  # the UR5 task's runs are the tables' protocol's
+        sel = sel[collect.protocol_options(sel, tables.PROTOCOL) if fig.problem == tables.PROBLEM
+                  else collect.default_options(sel)]
     if sel.empty:
         return None
     return sel.sort_values(["date", "key"], na_position="first").iloc[-1]

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from runners import records
-from runners.reporting.claims import protocol_of_name
+from runners.reporting.collect import protocol_of_name
 from runners.reporting.robustness import DEFAULT_RECORDS, emit, wilson_interval
 
 PROTOCOL = "limited"

@@ -78,11 +78,16 @@ def compare(value: float | None, text: str, published: str, diff_fmt=fmt_sig) ->
 
 
 def comparison_rows(t: Table, published: pd.DataFrame, value_column: str, diff_fmt=fmt_sig) -> list[list[str]]:
-    """The comparison grid of a reproduced table and its published transcription (same row order)."""
+    """The comparison grid of a reproduced table and its published transcription: each reproduced row beside the
+    published row of its solver family and integrator (the first word of the label: both IDDP rows, the
+    default and the §II method, beside the paper's IDDP row); a row the paper does not have is left out."""
     data = t.data.set_index(["method", "dt"])
+    pub_rows = {(str(r["method"]).split()[0], str(r["integrator"])): r for _, r in published.iterrows()}
     out = []
-    for (label, integ, *_), method, (_, prow) in zip(t.rows, [m.name for m in tables.PAPER_METHODS],
-                                                     published.iterrows()):
+    for (label, integ, *_), method in zip(t.rows, [m.name for m in tables.PAPER_METHODS]):
+        prow = pub_rows.get((str(label).split()[0], str(integ)))
+        if prow is None:
+            continue
         cells = []
         for dt in tables.DTS:
             d = data.loc[(method, round(dt, 9))]
@@ -92,7 +97,7 @@ def comparison_rows(t: Table, published: pd.DataFrame, value_column: str, diff_f
                 value = None  # a failed run has no optimal cost to compare
             cells.append(compare(None if value is None or pd.isna(value) else float(value), d["cell"],
                                  prow[tables.dt_label(dt)], diff_fmt))
-        out.append([prow["method"], prow["integrator"], *cells])
+        out.append([label, integ, *cells])
     return out
 
 
@@ -243,7 +248,9 @@ def claims_section(df: pd.DataFrame, records_dir: Path, claims_config: str | Pat
               for v in (claims.HOLDS, claims.PARTLY, claims.DOES_NOT_HOLD, claims.NOT_RUN)}
     return ["## Claims", "",
             "Each claim of §IV under each named protocol (`configs/protocol/`; C5 and C6 are other tasks, read with "
-            "their defaults). The verdict rules are in [PROTOCOL.md](PROTOCOL.md) (\"Claims and verdict rules\"), "
+            "their defaults), and each claim on IDDP for each reading of it (column IDDP: `default` = `solver=iddp`, "
+            "the suite's; `paper_II` = `solver=iddp_paper`, the method as §II states it). The tables below show the "
+            f"`{tables.PROTOCOL}` protocol. The verdict rules are in [PROTOCOL.md](PROTOCOL.md) (\"Claims and verdict rules\"), "
             "their thresholds in `configs/claims.yaml`; `runners/reporting/claims.py` applies them to the same runs as the "
             "tables. Verdicts: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", "",
             claims.markdown(results, float(cfg.level)).rstrip(), ""]

@@ -19,9 +19,10 @@ fixed float formats, a title line. A cell with no run says ``not run``; a failed
   as in the paper's 4.0e42 for Croco/Euler at 100 ms; error runs have none). The work–energy balance
   ``Σ_k |ΔE_m,k − W_k|`` (= Δt × the power residual) is ``table3(..., metric="energy_residual")``.
 
-Only runs of the table's protocol enter a table: a run whose name carries extra overrides
-(``…-seed3[solver.max_iter=3]``) was run with non-default options and is left out (``--any-options``
-keeps them); among repeated runs of a cell (several code versions) the newest is used.
+Only runs of the table's protocol enter a table: the ``protocol`` that ``configs/experiment/table1.yaml``
+sweeps (`PROTOCOL`; a run named ``…-seed3[protocol=paper]``, `collect.protocol_of_name`). A run whose name
+carries other overrides (``…-seed3[protocol=paper,solver.max_iter=3]``) was run with non-default options and is
+left out (``--any-options`` keeps them); among repeated runs of a cell (several code versions) the newest is used.
 """
 from __future__ import annotations
 
@@ -34,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from omegaconf import OmegaConf
 
 from runners import methods
 
@@ -52,10 +54,20 @@ TABLES_DIR = ROOT / "paper" / "tables"
 PUBLISHED_DIR = ROOT / "paper" / "published"
 
 
+
+
+def table_protocol(experiment: Path = ROOT / "configs" / "experiment" / "table1.yaml") -> str:
+    """The protocol of Tables I–IV: the one the table1 experiment sweeps (``regularized`` when it sets none)."""
+    params = OmegaConf.load(experiment).hydra.sweeper.params
+    return str(params.get("protocol", "regularized"))
+
+
+#: the protocol (configs/protocol/) of Tables I–IV and of the report's grid: configs/experiment/table1.yaml
+PROTOCOL = table_protocol()
 #: the paper's rows, in the paper's order (configs/method/*.yaml with ``table_row.group: paper``)
 PAPER_METHODS = methods.PAPER
 #: peers on the same grid (not in the paper): extra rows of the report (``table_row.group: peer``); the suite's
-#: IDDP variant (solver=iddp_feasible) among them, beside the paper's IDDP rows, which stay the §II method
+#: feasible-rollout IDDP (solver=iddp_feasible) among them, beside the paper's rows (the default IDDP and §II's)
 PEER_METHODS = methods.PEER
 Method = methods.Method
 load_methods = methods.load_methods
@@ -119,10 +131,11 @@ def _dt_key(dt: float) -> float:
 
 
 def protocol_runs(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, problem: str = PROBLEM,
-                  dts: Sequence[float] = DTS, seeds: Sequence[int] = SEEDS, any_options: bool = False) -> pd.DataFrame:
+                  dts: Sequence[float] = DTS, seeds: Sequence[int] = SEEDS, any_options: bool = False,
+                  protocol: str = PROTOCOL) -> pd.DataFrame:
     """The runs of a table: ``problem``, the methods' (solver, integrator), Δt in ``dts`` and seeds in
-    ``seeds``; runs with extra overrides dropped unless ``any_options``; one (the newest) per cell and
-    seed. Adds a ``method`` column (the method name)."""
+    ``seeds``, run under ``protocol`` with no other override (unless ``any_options``); one (the newest) per
+    cell and seed. Adds a ``method`` column (the method name)."""
     pairs = {(m.solver, m.integrator): m.name for m in methods}
     want_dt = {_dt_key(d) for d in dts}
     if df.empty:
@@ -132,7 +145,7 @@ def protocol_runs(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, p
     sel["method"] = [pairs.get((s, i)) for s, i in zip(sel["solver"], sel["integrator"])]
     sel = sel[sel["method"].notna()]
     if not any_options:
-        sel = sel[collect.default_options(sel)]
+        sel = sel[collect.protocol_options(sel, protocol)]
     sel["dt"] = sel["dt"].map(_dt_key)
     sel = sel.sort_values(["method", "dt", "seed", "date", "key"], na_position="first")
     sel = sel.drop_duplicates(["method", "dt", "seed"], keep="last")
@@ -216,7 +229,7 @@ def table1(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Seq
                      "solver_converged_rate": n_conv / n if n else nan, "cell": cell})
     seeds_txt = seed_list(sorted(set(runs["seed"])) or list(seeds))
     what, definition = SCORINGS[scoring]
-    title = f"Table I — {problem}: proportion of {what} over {n_common} runs ({seeds_txt}); {definition}"
+    title = f"Table I — {problem}, protocol `{PROTOCOL}`: proportion of {what} over {n_common} runs ({seeds_txt}); {definition}"
     notes = ["`(k/n)`: a cell with a different number of runs; `[k error]`: runs that raised (status error)."]
     return _grid("table1" if scoring == "solver_converged" else f"table1_{scoring}", title, methods, dts, text, data,
                  notes)
@@ -244,7 +257,7 @@ def table2(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Seq
         text[(m.name, _dt_key(dt))] = cell
         data.append({"method": m.name, "solver": m.solver, "integrator": m.integrator, "dt": _dt_key(dt),
                      "seed": seed, **row, "cell": cell})
-    title = f"Table II — {problem}: optimal cost of one instance (seed {seed}); task cost without penalty terms"
+    title = f"Table II — {problem}, protocol `{PROTOCOL}`: optimal cost of one instance (seed {seed}); task cost without penalty terms"
     return _grid("table2", title, methods, dts, text, data)
 
 
@@ -288,7 +301,7 @@ def table3(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, dts: Seq
                      "metric": metric, "n_runs": len(g), "n_values": int(e.size), "n_not_computed": n_missing,
                      "n_failed": n_fail, "n_error": n_err, "residual_mean": mean, "residual_std": std, "cell": cell})
     name, formula = RESIDUALS[metric]
-    title = (f"Table III — {problem}: mean (std) of the {name} {formula} over {n_common} instances "
+    title = (f"Table III — {problem}, protocol `{PROTOCOL}`: mean (std) of the {name} {formula} over {n_common} instances "
              "(failed runs included)")
     notes = ["`(n=k)`: mean over a different number of runs; `[k error]`: runs without a trajectory; "
              "`not computed`: records made before this metric existed."]
@@ -318,7 +331,7 @@ def table4_replay(df: pd.DataFrame, methods: Sequence[Method] = PAPER_METHODS, d
         data.append({"method": m.name, "solver": m.solver, "integrator": m.integrator, "dt": _dt_key(dt),
                      "n_runs": len(g), "n_replayed": int(fb.size), "replay_waypoint_error_feedback_m": med_fb,
                      "replay_waypoint_error_feedforward_m": med_ff, "cell": cell})
-    title = (f"Table 4 — {problem}: median end-effector error [mm] at the waypoints and terminal target, plan "
+    title = (f"Table 4 — {problem}, protocol `{PROTOCOL}`: median end-effector error [mm] at the waypoints and terminal target, plan "
              "replayed in MuJoCo at 1 ms: feedforward + the solver's feedback gains (feedforward only)")
     notes = ["Errors are the max over the task's position targets of |p_MuJoCo(t_i) − p_i|, median over seeds. "
              "`not replayed`: records made without `replay=mujoco`."]

@@ -58,7 +58,8 @@ BATTERY = [
     (["solver.max_iter=2.5"], ["solver.max_iter", "integer", "2.5"]),
     (["solver.tol_primal=nan"], ["solver.tol_primal", "nan"]),
     (["solver.rho_increase=1"], ["solver.rho_increase", "> 1"]),
-    (["solver.mu_max=1"], ["solver.mu_max", ">= 10"]),
+    (["solver.mu_max=1"], ["solver.mu_max", ">= 1e+08"]),  # mu_max >= mu_init (solver=iddp: 1e8)
+    (["solver=iddp_paper", "solver.mu_max=1"], ["solver.mu_max", ">= 10"]),
     (["solver.compile=maybe"], ["solver.compile", "true or false", "'maybe'"]),
     (["solver.merit=foo"], ["solver.merit", "'foo'"]),
     (["solver=ddp", "solver.reg_increase=0.5"], ["solver.reg_increase", "0.5"]),

@@ -8,10 +8,10 @@ from omegaconf import OmegaConf
 
 from runners import records
 
-from runners.reporting import claims
+from runners.reporting import claims, collect
 from runners.reporting.claims import DOES_NOT_HOLD, HOLDS, NOT_RUN, PARTLY
 
-METHOD = {"iddp_euler": ("iddp", "euler"), "iddp_variational": ("iddp", "variational"),
+METHOD = {"iddp_euler": ("iddp", "euler_inverse"), "iddp_variational": ("iddp", "variational"),
           "croco_euler": ("crocoddyl_fddp", "euler"), "croco_rk4": ("crocoddyl_fddp", "rk4"),
           "acrobot": ("iddp", "variational"), "solo": ("iddp", "variational_constrained")}
 DTS = (0.01, 0.02, 0.05, 0.1)
@@ -19,10 +19,12 @@ SEEDS = range(10)
 
 
 def run(method, dt, seed, *, protocol=None, converged=True, cost=1.0, power=5.0, iterations=20,
-        problem="ur5_waypoints", extra=None, date="2026-01-01T00:00:00+00:00", solver=None) -> dict:
-    """One row as `runners.reporting.collect.load_records` gives it (the columns the claims read)."""
+        problem="ur5_waypoints", extra=None, date="2026-01-01T00:00:00+00:00", solver=None,
+        integrator=None) -> dict:
+    """One row as `runners.reporting.collect.load_records` gives it (the columns the claims read); ``method``
+    as the default reading sees it (`configs/claims.yaml`), ``solver`` / ``integrator`` replace its pair."""
     s, integ = METHOD[method]
-    s = solver or s
+    s, integ = solver or s, integrator or integ
     over = {**({"protocol": protocol} if protocol else {}), **(extra or {})}
     name = records.run_name(problem, integ, s, dt, seed, over or None)
     return {"key": f"{name}@{date}", "run_name": name, "problem": problem, "solver": s, "integrator": integ,
@@ -42,9 +44,10 @@ def cfg(**over):
     return c
 
 
-def result(df, claim, protocol="regularized", config=None, traces=None):
+def result(df, claim, protocol="regularized", config=None, traces=None, reading="default"):
     out = [r for r in claims.evaluate(df, config or cfg(), traces) if r.claim == claim
-           and (r.protocol == protocol or r.protocol == claims.TASK_DEFAULT)]
+           and (r.protocol == protocol or r.protocol == claims.TASK_DEFAULT)
+           and r.reading in (reading, claims.NO_READING)]
     assert len(out) == 1
     return out[0]
 
@@ -86,16 +89,22 @@ def test_c1_needs_every_dt_and_counts_only_its_protocol():
     # the newest record of an instance is the one that counts
     newer = run("iddp_euler", 0.1, 3, protocol="paper", converged=False, date="2026-02-01T00:00:00+00:00")
     assert result(pd.concat([paper, frame([newer])]), "C1", "paper").measurement == "solver_converged 79/80"
-    # the paper's IDDP under its other name (iddp_paper) counts as the same row
-    alias = iddp_grid(0, protocol="paper").assign(solver="iddp_paper")
-    assert result(alias, "C1", "paper").verdict == HOLDS
+    # the paper's §II method (solver=iddp_paper; its Euler row integrates euler's rows) is the other reading:
+    # its runs count there and not for the default, and the default's Euler row is euler_inverse
+    sec2 = frame([run(m, dt, s, protocol="paper", solver="iddp_paper", integrator="euler" if m == "iddp_euler" else None)
+                  for m in ("iddp_euler", "iddp_variational") for dt in DTS for s in SEEDS])
+    assert result(sec2, "C1", "paper", reading="paper_II").verdict == HOLDS
+    assert result(sec2, "C1", "paper").verdict == NOT_RUN
+    assert result(paper, "C1", "paper", reading="paper_II").verdict == NOT_RUN
+    euler_rows = paper.assign(integrator=paper["integrator"].replace("euler_inverse", "euler"))
+    assert result(euler_rows, "C1", "paper").measurement == "solver_converged 40/40; grid incomplete"
 
 
 def test_protocol_of_name():
-    assert claims.protocol_of_name("ur5_waypoints-euler-iddp-dt0.1-seed0") == "regularized"
-    assert claims.protocol_of_name("ur5_waypoints-euler-iddp-dt0.1-seed0[protocol=paper]") == "paper"
-    assert claims.protocol_of_name("ur5_waypoints-euler-iddp-dt0.1-seed0[protocol=paper,solver.max_iter=3]") is None
-    assert claims.protocol_of_name("ur5_waypoints-euler-iddp-dt0.1-seed0[solver.max_iter=3]") is None
+    assert collect.protocol_of_name("ur5_waypoints-euler-iddp-dt0.1-seed0") == "regularized"
+    assert collect.protocol_of_name("ur5_waypoints-euler-iddp-dt0.1-seed0[protocol=paper]") == "paper"
+    assert collect.protocol_of_name("ur5_waypoints-euler-iddp-dt0.1-seed0[protocol=paper,solver.max_iter=3]") is None
+    assert collect.protocol_of_name("ur5_waypoints-euler-iddp-dt0.1-seed0[solver.max_iter=3]") is None
 
 
 # -- C2 ----------------------------------------------------------------------------------------------
@@ -242,13 +251,17 @@ def test_c6_iterations_and_flat_primal():
 def test_every_claim_every_protocol_and_markdown():
     df = pd.concat([iddp_grid(0), croco_grid([3, 4, 4, 7], 2)], ignore_index=True)
     res = claims.evaluate(df, cfg())
-    assert [(r.claim, r.protocol) for r in res][:4] == [("C1", "regularized"), ("C2", "regularized"),
-                                                        ("C3", "regularized"), ("C4", "regularized")]
-    assert len(res) == 4 * 3 + 2
+    assert [(r.claim, r.protocol, r.reading) for r in res][:3] == [("C1", "regularized", "default"),
+                                                                   ("C1", "regularized", "paper_II"),
+                                                                   ("C1", "paper", "default")]
+    # C1, C3, C4 per protocol and C5, C6 once, for each of the two readings; C2 (Crocoddyl) once per protocol
+    assert len(res) == 2 * (3 * 3 + 2) + 3
+    assert [r.reading for r in res if r.claim == "C2"] == [claims.NO_READING] * 3
     assert {r.verdict for r in res if r.protocol in ("paper", "workspace")} == {NOT_RUN}
+    assert {r.verdict for r in res if r.reading == "paper_II"} == {NOT_RUN}  # no iddp_paper run
     md = claims.markdown(res)
     lines = md.splitlines()
-    assert lines[0].startswith("| claim | the paper | protocol | measurement | 95 % interval | n | verdict |")
+    assert lines[0].startswith("| claim | the paper | protocol | IDDP | measurement | 95 % interval | n | verdict |")
     assert len(lines) == 2 + len(res)
     assert "| C1 | IDDP solves every instance" in md and "**holds**" in md and "**not run**" in md
 
@@ -259,7 +272,7 @@ def test_claims_read_the_collected_records(tmp_path):
 
     recs = [make_record(m, dt, s, energy=1.0) for m in ("iddp_euler", "iddp_variational") for dt in DTS for s in SEEDS]
     df = collected(tmp_path, recs)
-    r = [x for x in claims.evaluate(df) if x.claim == "C1" and x.protocol == "regularized"][0]
+    r = [x for x in claims.evaluate(df) if x.claim == "C1" and x.protocol == "paper" and x.reading == "default"][0]
     assert r.verdict == HOLDS and r.n == 80
 
 

@@ -121,7 +121,7 @@ def test_grids_are_the_tables_grids():
     assert (peers["dt"], peers["seed"]) == (t1["dt"], t1["seed"])
     for spec in figures.TRACE_FIGURES:
         p = _params(spec.name)
-        assert _method_pair(p["method"]) == (spec.solver, spec.integrator)
+        assert _method_pair(_values(p["method"])[0]) == (spec.solver, spec.integrator)
         assert (float(p["dt"]), int(p["seed"])) == (spec.dt, spec.seed)
         assert _compose([f"+experiment={spec.name}"]).hydra.runtime.choices["problem"] == spec.problem
     quick = _params("quick")
@@ -130,12 +130,12 @@ def test_grids_are_the_tables_grids():
 
 def test_user_overrides_replace_the_experiment_grid():
     t1 = _params("table1")
-    assert progress.sweep_size(t1, []) == 160
-    assert progress.sweep_size(t1, ["seed=range(20)", "dt=0.01,0.03"]) == 4 * 20 * 2
-    assert progress.sweep_size(t1, ["+experiment=table1", "solver.max_iter=3"]) == 160
-    assert progress.sweep_size(_params("quick"), []) == 16
+    assert progress.sweep_size(t1, []) == 240  # 6 methods x 4 dt x 10 seeds (one protocol)
+    assert progress.sweep_size(t1, ["seed=range(20)", "dt=0.01,0.03"]) == 6 * 20 * 2
+    assert progress.sweep_size(t1, ["+experiment=table1", "solver.max_iter=3"]) == 240
+    assert progress.sweep_size(_params("quick"), []) == 24
     assert progress.sweep_size(_params("peers"), []) == 10 * 4 * 10  # 10 peer methods x 4 dt x 10 seeds
-    assert progress.sweep_size(_params("claims"), ["seed=range(0,5)"]) == 3 * 4 * 4 * 5  # protocols x methods x dt
+    assert progress.sweep_size(_params("claims"), ["seed=range(0,5)"]) == 3 * 6 * 4 * 5  # protocols x methods x dt
     assert progress.sweep_size({}, ["seed=0,1", "dt=0.1"]) == 2
 
 

@@ -19,10 +19,14 @@ ABSENT = object()  # a metric the record does not have (made before the metric e
 
 
 def make_record(method: str, dt: float, seed: int, *, status="converged", success=True, cost=1.0,
-                energy=1.0, cv=0.0, iterations=10, wall=0.5, extra: str = "", date="2026-01-01T00:00:00+00:00",
-                problem="ur5_waypoints", version="v1", power=ABSENT, converged=None) -> dict:
-    """A schema-valid record; ``power`` defaults to ``energy / dt`` (the identity of the two residuals)."""
+                energy=1.0, cv=0.0, iterations=10, wall=0.5, extra: str | None = None,
+                date="2026-01-01T00:00:00+00:00", problem="ur5_waypoints", version="v1", power=ABSENT,
+                converged=None) -> dict:
+    """A schema-valid record; ``power`` defaults to ``energy / dt`` (the identity of the two residuals).
+    ``extra`` (the run name's overrides) defaults to the tables' protocol on the UR5 task, none elsewhere."""
     solver, integrator = PAIR.get(method, method.split("+"))
+    if extra is None:
+        extra = f"[protocol={tables.PROTOCOL}]" if problem == tables.PROBLEM and tables.PROTOCOL != "regularized" else ""
     config = {"problem": problem, "integrator": integrator, "solver": solver, "dt": dt, "seed": seed,
               "N": round(1.0 / dt), "options": {"solver": {"max_iter": 500}, "extra": extra}}
     rec = {
@@ -70,7 +74,8 @@ def grid(tmp_path):
 
 def test_table1_proportions_not_run_and_errors(grid):
     t = tables.table1_success(grid)
-    assert [r[:2] for r in t.rows] == [["IDDP", "Euler"], ["IDDP", "Variational"], ["Croco", "Euler"], ["Croco", "RK4"]]
+    assert [r[:2] for r in t.rows] == [["IDDP", "Euler"], ["IDDP", "Variational"], ["IDDP (paper §II)", "Euler"],
+                                       ["IDDP (paper §II)", "Variational"], ["Croco", "Euler"], ["Croco", "RK4"]]
     assert t.header == ["Method", "integrator", "10 ms", "20 ms", "50 ms", "100 ms"]
     assert all(cell(t, "iddp_euler", dt) == "1.00" for dt in DTS)
     assert cell(t, "croco_rk4", 0.1) == "0.30"
@@ -174,6 +179,13 @@ def test_only_protocol_runs_newest_first(tmp_path):
     assert tables.table1(df, any_options=True).data.set_index(["method", "dt"]).loc[("iddp_euler", 0.1), "n_runs"] == 2
     other = frame(tmp_path / "o", [make_record("iddp_euler", 0.1, 0, problem="acrobot")])
     assert cell(tables.table1(other), "iddp_euler", 0.1) == NOT_RUN
+    # another protocol's run (no override: the task YAML's defaults, `regularized`) is not the tables' protocol
+    assert tables.PROTOCOL == "paper" and f"protocol `{tables.PROTOCOL}`" in t.title
+    reg = frame(tmp_path / "r", [make_record("iddp_euler", 0.1, 0, extra=""),
+                                 make_record("iddp_euler", 0.1, 1, extra="[protocol=workspace]")])
+    assert cell(tables.table1(reg), "iddp_euler", 0.1) == NOT_RUN
+    assert list(tables.protocol_runs(reg, protocol="regularized")["seed"]) == [0]
+    assert list(tables.protocol_runs(reg, protocol="workspace")["seed"]) == [1]
 
 
 def test_empty_frame_gives_not_run_everywhere(tmp_path):
@@ -274,3 +286,13 @@ def test_the_method_registry_is_read_again_when_a_yaml_changes(tmp_path):
     groups["peer"] = ()  # a caller's copy: the cached parse is not changed
     (tmp_path / "b_rk4.yaml").unlink()
     assert list(tables.load_methods(tmp_path)) == ["peer"]
+
+
+def test_the_tables_protocol_is_the_one_the_table1_experiment_sweeps(tmp_path):
+    """`PROTOCOL` is read from configs/experiment/table1.yaml; an experiment that sets none reads `regularized`
+    (the task YAML's defaults, the runs without overrides)."""
+    assert tables.table_protocol() == tables.PROTOCOL == "paper"
+    bare = tmp_path / "table1.yaml"
+    bare.write_text("hydra:\n  sweeper:\n    params:\n      dt: 0.1\n")
+    assert tables.table_protocol(bare) == "regularized"
+    assert collect.protocol_of_name("ur5_waypoints-euler-iddp-dt0.1-seed0") == "regularized"

@@ -37,10 +37,11 @@ def test_report_puts_failures_and_provenance(tmp_path):
                    "fail (error)", "fail (max_iter)", "not run", "## Provenance", "Total compute time",
                    "Error messages", "RuntimeError: boom", "## Failed and error runs", "figures/figure1.png"):
         assert needle in text, needle
-    # the report opens with the claims: C1-C4 under each protocol, then C5, C6
+    # the report opens with the claims: C1-C4 under each protocol, then C5, C6, each claim on IDDP for both readings
     assert text.index("## Claims") < text.index("## Table I")
     claims_part = text[text.index("## Claims"):text.index("## Table I")]
-    assert claims_part.count("| C1 |") == 3 and claims_part.count("| C6 |") == 1
+    assert claims_part.count("| C1 |") == 3 * 2 and claims_part.count("| C2 |") == 3
+    assert claims_part.count("| C6 |") == 2
     assert "| C1 | IDDP solves every instance" in claims_part and "**partly**" in claims_part  # only Euler ran
     # Table I: the paper's criterion first, the strict score second, both compared; Table III: power residual
     assert text.index("proportion of converged instances") < text.index("proportion of solved instances")

@@ -11,6 +11,8 @@ from pathlib import Path
 
 from conftest import write_method_yaml
 
+from runners.reporting import tables
+
 ROOT = Path(__file__).resolve().parents[2]
 
 TOY = textwrap.dedent('''
@@ -53,6 +55,7 @@ def test_a_toy_solver_appears_in_table1_aggregates_and_bench(tmp_path):
         solver_yaml.write_text("_target_: toy_plugins.toy_solver.Toy\n")
         write_method_yaml(method_yaml.parent, "zz_toy_euler", "zz_toy", "euler", "Toy", "paper", 99)
         run = subprocess.run([sys.executable, "-m", "runners.solve", "method=zz_toy_euler", "dt=0.1", "seed=0",
+                              f"protocol={tables.PROTOCOL}",  # the tables' protocol
                               f"records_dir={tmp_path / 'records'}", "verbose=false",
                               f"hydra.run.dir={tmp_path / 'run'}"], cwd=ROOT, env=env, capture_output=True, text=True)
         assert run.returncode == 0, run.stderr

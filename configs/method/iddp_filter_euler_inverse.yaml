@@ -1,5 +1,0 @@
-# @package _global_
-# iddp_filter (configs/solver/iddp_filter.yaml) + euler_inverse: rows of the robustness experiment (paper/PROTOCOL.md).
-defaults:
-  - override /solver: iddp_filter
-  - override /integrator: euler_inverse
