@@ -16,8 +16,8 @@
 #   filter_max_resets: 5          IPOPT's filter reset heuristic (max_filter_resets 5, filter_reset_trigger 5): after 5
 #                                 successive iterations whose last rejected trial only the filter rejected, the filter
 #                                 is emptied, at most 5 times (PROTOCOL.md, "An eleventh round")
-#   soc_max: 4                    IPOPT's second-order corrections of a rejected full step
-#   filter_fallback: true         when the filter accepts no step length the AL merit's Armijo test decides
+#   soc_max: 4 (iddp_paper's)     IPOPT's second-order corrections of a rejected full step
+#   filter_fallback: true (iddp_paper's)   when the filter accepts no step length the AL merit's Armijo test decides
 #   filter_restoration: true      IPOPT's restoration phase when no step can be computed (no rho <= rho_max
 #                                 passes the inertia test) or accepted: Levenberg-Marquardt steps on ||c||^2
 #                                 (filter_restoration_hessian: exact, Newton's model of it, with sum_i c_i c_i'')
@@ -44,8 +44,6 @@ line_search: filter
 filter_theta_norm: l2
 filter_theta_max_factor: 100.0
 filter_max_resets: 5
-soc_max: 4
-filter_fallback: true
 filter_restoration: true
 filter_restoration_hessian: exact
 filter_restoration_multiplier_max: 1.0e+6

@@ -25,7 +25,7 @@ import math
 import statistics
 import sys
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -339,18 +339,13 @@ def evaluate(df: pd.DataFrame, cfg=None, traces: Mapping[str, Sequence[Mapping]]
             runs = {name: select(df, rc.problem, m, str(protocol), rc.dts, seeds) for name, m in rc.methods.items()}
             mine = [claim_c1(runs, rc, str(protocol)), claim_c3(runs, rc, str(protocol)),
                     claim_c4(runs, rc, str(protocol))]
-            out += [_with_reading(r, str(reading)) for r in mine]
+            out += [replace(r, reading=str(reading)) for r in mine]
             if i == 0:
                 out.append(claim_c2(runs, rc, str(protocol)))
-        out += [_with_reading(claim_c5(df, rc), str(reading)), _with_reading(claim_c6(df, rc, traces), str(reading))]
+        out += [replace(claim_c5(df, rc), reading=str(reading)), replace(claim_c6(df, rc, traces), reading=str(reading))]
     order = {"protocols": {str(p): k for k, p in enumerate([*cfg.protocols, TASK_DEFAULT])},
              "readings": {str(r): k for k, r in enumerate([*cfg.readings, NO_READING])}}
     return sorted(out, key=lambda r: (r.claim, order["protocols"][r.protocol], order["readings"][r.reading]))
-
-
-def _with_reading(result: ClaimResult, reading: str) -> ClaimResult:
-    result.reading = reading
-    return result
 
 
 def load_traces(df: pd.DataFrame, records_dir: str | Path, cfg=None) -> dict[str, list]:

@@ -54,8 +54,6 @@ TABLES_DIR = ROOT / "paper" / "tables"
 PUBLISHED_DIR = ROOT / "paper" / "published"
 
 
-
-
 def table_protocol(experiment: Path = ROOT / "configs" / "experiment" / "table1.yaml") -> str:
     """The protocol of Tables I–IV: the one the table1 experiment sweeps (``regularized`` when it sets none)."""
     params = OmegaConf.load(experiment).hydra.sweeper.params
