@@ -56,9 +56,11 @@ class IDDPOptions(SolverOptions):
     rho_max: float = 1e6  #: beyond this the solve is declared diverged
     rho_increase: float = 10.0  #: factor on ρ when a stage KKT matrix has the wrong inertia or the line search fails
     rho_decrease: float = 0.1  #: factor on ρ after an accepted step
-    rho_update: str = "always"  #: after an accepted step: "always" ρ ← rho_decrease·ρ (the paper's); "unit_ratio": after a shortened step (α < 1), from r = actual/predicted merit decrease of the full step (problems without inequality rows; with them, "always")
+    rho_update: str = "always"  #: after an accepted step: "always" ρ ← rho_decrease·ρ (the paper's); "unit_ratio": after a shortened step (α < 1), from r = actual/predicted merit decrease of the full step (problems without inequality rows; with them, "always"); "step_length": from α itself (`rho_from_step_length`, Crocoddyl's rule)
     rho_ratio_low: float = 0.1  #: rho_update=unit_ratio: ρ ← rho_increase·ρ after a shortened step with r < this (the model overrated the full step)
     rho_ratio_high: float = 0.5  #: rho_update=unit_ratio: ρ ← rho_decrease·ρ after a shortened step with r > this; unchanged in between
+    rho_alpha_low: float = 0.01  #: rho_update=step_length: ρ ← rho_increase·ρ after a step accepted at α ≤ this (Crocoddyl's th_stepInc)
+    rho_alpha_high: float = 0.5  #: rho_update=step_length: ρ ← rho_decrease·ρ after a step accepted at α ≥ this (Crocoddyl's th_stepDec, where only α > it lowers ρ); unchanged in between
     box_model: str = "predicted"  #: box rows' piece in eq. (17): "current" (the semismooth linearization at the iterate) or "predicted" (re-chosen at the step's predicted point until it repeats; solvers/box_rows.py:PredictedPieces)
     box_model_passes: int = 5  #: box_model=predicted: at most this many extra backward passes per step
     armijo_c1: float = 1e-4  #: sufficient-decrease constant of the Armijo condition
@@ -96,8 +98,10 @@ class IDDPOptions(SolverOptions):
         if self.box_model not in ("current", "predicted"):
             raise ValueError(f"solver.box_model must be 'current' or 'predicted', got {self.box_model!r}")
         check.integer("solver.box_model_passes", self.box_model_passes, ge=1)
-        if self.rho_update not in ("always", "unit_ratio"):
-            raise ValueError(f"solver.rho_update must be 'always' or 'unit_ratio', got {self.rho_update!r}")
+        if self.rho_update not in ("always", "unit_ratio", "step_length"):
+            raise ValueError(f"solver.rho_update must be 'always', 'unit_ratio' or 'step_length', got {self.rho_update!r}")
+        check.real("solver.rho_alpha_low", self.rho_alpha_low, gt=0, lt=1)
+        check.real("solver.rho_alpha_high", self.rho_alpha_high, gt=self.rho_alpha_low, le=1)
         if self.merit not in ("al", "pdal"):
             raise ValueError(f"solver.merit must be 'al' or 'pdal', got {self.merit!r}")
         if self.line_search not in ("armijo", "filter"):
@@ -651,6 +655,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                   f"prox={prox:.2e} mu={bcl.mu:.1e} rho={rho:.1e} alpha={alpha:.3g} omega={bcl.omega:.1e}")
         if ratio_rule:
             rho = rho_from_ratio(rho, ratio, alpha, opt)
+        elif opt.rho_update == "step_length":
+            rho = rho_from_step_length(rho, alpha, opt)
         else:
             rho = max(opt.rho_min, rho * opt.rho_decrease)
     final = dict(iter=len(trace), primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho,
@@ -748,6 +754,19 @@ def rho_from_ratio(rho: float, ratio: float, alpha: float, opt: IDDPOptions) -> 
     if alpha < 1.0 and ratio < opt.rho_ratio_low:
         return min(opt.rho_max, rho * opt.rho_increase)
     if alpha == 1.0 or ratio > opt.rho_ratio_high:
+        return max(opt.rho_min, rho * opt.rho_decrease)
+    return rho
+
+
+def rho_from_step_length(rho: float, alpha: float, opt: IDDPOptions) -> float:
+    """ρ after a step accepted at ``alpha`` under ``rho_update: step_length`` (Crocoddyl's regularization rule and
+    thresholds, except that α = rho_alpha_high itself lowers ρ here):
+    a step cut to α ≤ rho_alpha_low means the model of eq. (17) overrates the full step far from the iterate,
+    so the proximal term (eq. 22) grows and shortens the next one (×rho_increase); α ≥ rho_alpha_high lowers it
+    (×rho_decrease) towards the Newton step; in between ρ stays."""
+    if alpha <= opt.rho_alpha_low:
+        return min(opt.rho_max, rho * opt.rho_increase)
+    if alpha >= opt.rho_alpha_high:
         return max(opt.rho_min, rho * opt.rho_decrease)
     return rho
 

@@ -67,6 +67,7 @@ def unsupported(ocp: OCP, opt, clock=None) -> str | None:
         (opt.backend != "numba", f"backend: {opt.backend}"),
         (ocp.n_inequality > 0, "box rows (limits)"),
         (opt.rollout != "linear", f"rollout: {opt.rollout}"),
+        (opt.rho_update == "step_length", "rho_update: step_length"),
         (opt.mu_dynamics_factor != 1.0, "mu_dynamics_factor != 1"),
         (opt.dynamics_row_scaling != "none", f"dynamics_row_scaling: {opt.dynamics_row_scaling}"),
         (opt.hessian_multipliers != "current", f"hessian_multipliers: {opt.hessian_multipliers}"),

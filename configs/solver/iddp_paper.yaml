@@ -23,8 +23,12 @@ rho_update: always    # after an accepted step: always (rho x 0.1, the paper's) 
                       # after a shortened one, a trust-region test of the full step: r = actual / predicted merit
                       # decrease at alpha = 1; rho x 10 if r < rho_ratio_low, x 0.1 if r > rho_ratio_high, else kept;
                       # on problems with inequality rows (limits) the paper's rule: the box kinks set r, not rho)
+                      # | step_length (Crocoddyl's rule: rho x rho_increase after a step accepted at alpha <=
+                      # rho_alpha_low, x rho_decrease at alpha >= rho_alpha_high, else kept; solver=iddp's)
 rho_ratio_low: 0.1
 rho_ratio_high: 0.5
+rho_alpha_low: 0.01   # rho_update=step_length: Crocoddyl's th_stepInc
+rho_alpha_high: 0.5   # rho_update=step_length: Crocoddyl's th_stepDec
 box_model: predicted  # problems with limits: the box rows' piece in eq. (17): predicted (re-chosen at the step's predicted
                       # point, backward pass again until the pieces repeat) | current (the semismooth linearization at the iterate)
 box_model_passes: 5   # box_model=predicted: at most this many extra backward passes per step

@@ -1,6 +1,7 @@
-"""IDDP's trust-region rule for the proximal weight ρ (`solver.rho_update=unit_ratio`,
-`solvers/iddp.py:full_step_ratio`, `rho_from_ratio`): ρ follows the ratio of the actual to the predicted merit
-decrease of the full step; on a problem whose quadratic model is exact it is the paper's rule."""
+"""IDDP's rules for the proximal weight ρ after an accepted step: the trust-region rule (`solver.rho_update=
+unit_ratio`, `solvers/iddp.py:full_step_ratio`, `rho_from_ratio`), where ρ follows the ratio of the actual to the
+predicted merit decrease of the full step, and Crocoddyl's step-length rule (`rho_update=step_length`,
+`rho_from_step_length`); on a problem whose quadratic model is exact both are the paper's rule."""
 import math
 
 import numpy as np
@@ -43,23 +44,37 @@ def test_rho_rule_zones():
     assert iddp.rho_from_ratio(1e-3, 0.05, 1.0, opt) == pytest.approx(1e-4)
 
 
+def test_step_length_rule_zones():
+    opt = iddp.IDDPOptions(rho_update="step_length", rho_alpha_low=0.01, rho_alpha_high=0.5, rho_increase=8.0,
+                           rho_decrease=0.25, rho_min=1e-9, rho_max=1e6)
+    assert iddp.rho_from_step_length(1e-3, 0.01, opt) == 8e-3        # cut to α ≤ low: damp
+    assert iddp.rho_from_step_length(1e-3, 2.0 ** -10, opt) == 8e-3
+    assert iddp.rho_from_step_length(1e-3, 0.25, opt) == 1e-3        # in between: unchanged
+    assert iddp.rho_from_step_length(1e-3, 0.5, opt) == 2.5e-4       # α ≥ high: relax
+    assert iddp.rho_from_step_length(1e-3, 1.0, opt) == 2.5e-4
+    assert iddp.rho_from_step_length(2e-9, 1.0, opt) == 1e-9         # floors
+    assert iddp.rho_from_step_length(5e5, 1e-3, opt) == 1e6
+
+
+@pytest.mark.parametrize("rule", ["unit_ratio", "step_length"])
 @pytest.mark.parametrize("variant", [{}, {"rollout": "nonlinear", "multiplier_update": "primal",
                                           "mu_dynamics_factor": 1e4, "tol_dual": 1e-8}])
-def test_on_lq_problems_the_rule_is_the_papers(variant):
+def test_on_lq_problems_the_rule_is_the_papers(variant, rule):
     """An LQ problem's model is exact: every full step passes the Armijo test, and a full step lowers ρ as
     the paper's rule does, so the option leaves the iterates unchanged, bit for bit (the ratio itself is
     checked against closed forms above)."""
     ocp = lq_ocp(random_lq(seed=1))
     xs0, us0 = np.tile(ocp.x0, (ocp.N + 1, 1)), np.zeros((ocp.N, ocp.nu))
     a = iddp.solve(ocp, xs0, us0, {"tol_primal": 1e-11, **variant})
-    b = iddp.solve(ocp, xs0, us0, {"tol_primal": 1e-11, **variant, "rho_update": "unit_ratio"})
+    b = iddp.solve(ocp, xs0, us0, {"tol_primal": 1e-11, **variant, "rho_update": rule})
     assert a.status == b.status == "converged"
     assert [e["rho"] for e in a.trace] == [e["rho"] for e in b.trace]
     np.testing.assert_array_equal(a.xs, b.xs)
 
 
 @pytest.mark.parametrize("key, value", [("rho_update", "ratio"), ("rho_ratio_low", 0.0),
-                                        ("rho_ratio_high", 1.0)])
+                                        ("rho_ratio_high", 1.0), ("rho_alpha_low", 0.0), ("rho_alpha_low", 1.0),
+                                        ("rho_alpha_high", 0.005)])
 def test_bad_values_are_refused_naming_the_key(key, value):
     with pytest.raises(ValueError, match=f"solver.{key}"):
         iddp.IDDPOptions(**{key: value}).validate()
