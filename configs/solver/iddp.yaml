@@ -29,8 +29,13 @@
 #   rho_increase: 8, rho_decrease: 0.333   IPOPT's inertia-correction factors (kappa_w^+ = 8, kappa_w^- = 1/3) in
 #                                 place of x10 / x0.1: rho stays within 8x of the smallest value that passes the
 #                                 inertia test, so steps stay nearer Newton steps (PROTOCOL.md, "A tenth round")
-# The UR5 tasks are best solved with the variational integrator or euler_inverse (Euler's rows in inverse-dynamics
-# form; with euler's forward-dynamics rows the steps crawl: PROTOCOL.md).
+#   rho_update: step_length       Crocoddyl's regularization rule in place of the paper's (rho x rho_decrease after
+#                                 every accepted step): rho x 8 after a step accepted at alpha <= 0.01, x 1/3 at
+#                                 alpha >= 0.5, kept in between (rho_alpha_low, rho_alpha_high: Crocoddyl's
+#                                 th_stepInc, th_stepDec). A step cut to 2^-8 means the model of eq. (17) is far off
+#                                 at the full step; the proximal term (eq. 22) then shortens the next one instead of
+#                                 the line search (acrobot, euler, T = 1 s, 50 ms: 133 -> 69 iterations; UR5 workspace
+#                                 seed 5, 100 ms: solved in 93; PROTOCOL.md, "A thirteenth round")
 # The paper's method as §II states it stays `solver=iddp_paper` and has its own rows in every table.
 # Tasks with limits (box rows) need the Armijo line search: solver=iddp_paper or solver=iddp_feasible.
 # On the UR5 tasks euler_inverse (Euler's rows in inverse-dynamics form, the same trajectories as euler) needs
@@ -49,3 +54,4 @@ filter_restoration_hessian: exact
 filter_restoration_multiplier_max: 1.0e+6
 rho_increase: 8.0
 rho_decrease: 0.3333333333333333
+rho_update: step_length
