@@ -8,8 +8,8 @@ regress:
   sweeps:
     # the default solver=iddp (filter SQP) and the paper's §II method (solver=iddp_paper) side by side
     - [problem=acrobot, "method=iddp_variational,iddp_paper_variational", dt=0.1, solver.compile=false]
-    # the acrobot with Euler's forward-dynamics rows and the default (#14: <= 100 iterations at T = 1 s, converged at 2 s)
-    - [problem=acrobot, integrator=euler, solver=iddp, "dt=0.05,0.1", "problem.T=1.0,2.0", solver.compile=false]
+    # (the acrobot with Euler's forward-dynamics rows and the default is tests/solvers/test_iddp_default_acrobot.py:
+    # which swing-up it ends in depends on the BLAS kernels' round-off, so its cost cannot be a baseline)
     - [problem=ur5_waypoints, "method=iddp_euler,iddp_variational,iddp_paper_euler,iddp_paper_variational", "seed=0,1,2", "dt=0.05,0.1", solver.compile=false]
     - [problem=ur5_waypoints, method=croco_euler, "seed=0,1,2", "dt=0.05,0.1"]
     # the paper's task and the whole workspace (configs/protocol/) with the default; the feasible variant
