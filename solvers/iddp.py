@@ -658,7 +658,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         elif opt.rho_update == "step_length":
             rho = rho_from_step_length(rho, alpha, opt)
         else:
-            rho = max(opt.rho_min, rho * opt.rho_decrease)
+            rho = lowered_rho(rho, opt)
     final = dict(iter=len(trace), primal_residual=primal, dual_residual=dual, mu=bcl.mu, rho=rho,
                  alpha=float("nan"), merit=float("nan"), cost=d.total_cost, omega=bcl.omega, eta=bcl.eta)
     trace.append(final)
@@ -752,9 +752,9 @@ def rho_from_ratio(rho: float, ratio: float, alpha: float, opt: IDDPOptions) -> 
     r < rho_ratio_low, ×rho_decrease when r > rho_ratio_high, unchanged in between. (Testing full steps too
     keeps ρ high on the box rows' kinks, where r sits in between for hundreds of full steps: measured.)"""
     if alpha < 1.0 and ratio < opt.rho_ratio_low:
-        return min(opt.rho_max, rho * opt.rho_increase)
+        return raised_rho(rho, opt)
     if alpha == 1.0 or ratio > opt.rho_ratio_high:
-        return max(opt.rho_min, rho * opt.rho_decrease)
+        return lowered_rho(rho, opt)
     return rho
 
 
@@ -765,10 +765,20 @@ def rho_from_step_length(rho: float, alpha: float, opt: IDDPOptions) -> float:
     so the proximal term (eq. 22) grows and shortens the next one (×rho_increase); α ≥ rho_alpha_high lowers it
     (×rho_decrease) towards the Newton step; in between ρ stays."""
     if alpha <= opt.rho_alpha_low:
-        return min(opt.rho_max, rho * opt.rho_increase)
+        return raised_rho(rho, opt)
     if alpha >= opt.rho_alpha_high:
-        return max(opt.rho_min, rho * opt.rho_decrease)
+        return lowered_rho(rho, opt)
     return rho
+
+
+def raised_rho(rho: float, opt: IDDPOptions) -> float:
+    """ρ × rho_increase after an accepted step, capped at rho_max."""
+    return min(opt.rho_max, rho * opt.rho_increase)
+
+
+def lowered_rho(rho: float, opt: IDDPOptions) -> float:
+    """ρ × rho_decrease after an accepted step (the paper's rule), floored at rho_min."""
+    return max(opt.rho_min, rho * opt.rho_decrease)
 
 
 def _armijo(be, trials, duals, v0, slope, lam_k, lamT_k, mu, opt) -> float | None:

@@ -9,23 +9,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from integrators.euler import SemiImplicitEuler
 from problems import acrobot
-from runners.bench import group_config
-from solvers.iddp import IDDP
-
-
-def _default_iddp() -> IDDP:
-    cfg = OmegaConf.to_container(group_config("solver", "iddp"))
-    cfg.pop("_target_")
-    return IDDP(**{**cfg, "compile": False})
+from runners.bench import plugin
 
 
 @pytest.mark.parametrize("T, dt, bound", [(1.0, 0.05, 100), (1.0, 0.1, 100), (2.0, 0.05, 500), (2.0, 0.1, 500)])
 def test_the_default_swings_the_acrobot_up_with_euler(T, dt, bound):
-    solver = _default_iddp()
+    solver = plugin("solver", "iddp", {"compile": False})  # configs/solver/iddp.yaml on top of iddp_paper.yaml
     assert solver.opt.rho_update == "step_length"  # the default's rule (PROTOCOL.md, "A thirteenth round")
     spec = acrobot.build(T=T)
     res = solver.solve_problem(spec, SemiImplicitEuler(), dt)
