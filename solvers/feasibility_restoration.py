@@ -31,6 +31,7 @@ from dataclasses import replace
 import numpy as np
 
 from problems import validation as check
+from solvers import iddp_kernels as kernels
 
 
 def multipliers_exceed(lams: np.ndarray, lamT: np.ndarray, bound: float) -> bool:
@@ -43,7 +44,7 @@ def multipliers_exceed(lams: np.ndarray, lamT: np.ndarray, bound: float) -> bool
     24). ``λ·F''`` with them then decides every step, steps shrink to α ~ 10⁻³, and the iterate crawls without
     ever failing the line search that would start restoration. IPOPT has the same test as a heuristic
     (``expect_infeasible_problem_ytol``); restoration ends with λ = 0."""
-    return bound > 0 and max(float(np.abs(lams).max(initial=0.0)), float(np.abs(lamT).max(initial=0.0))) > bound
+    return bound > 0 and kernels.largest_multiplier(lams, lamT) > bound
 
 
 class FeasibilityRestoration:
@@ -100,7 +101,7 @@ class FeasibilityRestoration:
             dxs, dus, _, _ = be.rollout(bp, dx0)
             # slope of ½‖c‖² along the step: the merit's (eq. 23) with no cost, λᵏ = 0 and μ = 1; the
             # initial-state residual x̄₀ ⊖ x₀ = −δx₀ closes with the step
-            slope = be.slope(feas, dxs, dus, zeros, zerosT, 1.0) - float(np.vdot(dx0, dx0))
+            slope = be.slope(feas, dxs, dus, zeros, zerosT, 1.0) - kernels.sum_of_squares(dx0)
             be.set_direction(xs, dxs, us, dus)
             alpha = 1.0
             while alpha >= alpha_min and slope < 0.0:
@@ -117,4 +118,4 @@ class FeasibilityRestoration:
 
 def _half_squared_infeasibility(values, dx0: np.ndarray) -> float:
     """½‖c‖² over the stage rows, the terminal rows and the initial-state residual: what restoration minimizes."""
-    return 0.5 * float(np.vdot(values.c, values.c) + np.vdot(values.cT, values.cT) + np.vdot(dx0, dx0))
+    return 0.5 * kernels.squared_infeasibility(values.c, values.cT, dx0)

@@ -33,6 +33,12 @@ from typing import Callable
 import numpy as np
 
 from problems import validation as check
+from solvers import iddp_kernels as kernels
+
+
+def objective(values) -> float:
+    """φ = f, the filter's objective measure, summed in the order of `kernels.total_cost`."""
+    return kernels.total_cost(values.costs, float(values.terminal_cost))
 
 
 class FilterLineSearch:
@@ -65,9 +71,7 @@ class FilterLineSearch:
     def theta(self, values, dx0: np.ndarray) -> float:
         """θ = ‖c‖₁ or ‖c‖₂ (``theta_norm``) over the stage rows, the terminal rows and the initial-state
         residual ``x̄₀ ⊖ x₀``."""
-        if self.theta_norm == "l2":
-            return math.sqrt(float(np.vdot(values.c, values.c) + np.vdot(values.cT, values.cT) + np.vdot(dx0, dx0)))
-        return float(np.abs(values.c).sum() + np.abs(values.cT).sum() + np.abs(dx0).sum())
+        return kernels.infeasibility(values.c, values.cT, dx0, self.theta_norm == "l2")
 
     def infeasible(self, theta: float) -> bool:
         """Whether θ is above θ_min (or θ_min is not set yet): restoring feasibility is then the way out of a
@@ -125,16 +129,16 @@ class FilterLineSearch:
         of eq. (17) with those constraint values, ``(δx, δu, δλ, δλ_N)`` or None, for the second-order correction."""
         xs, dxs, us, dus = direction
         self.soc_step = None
-        theta0, phi0 = self.theta(d, dx0), d.total_cost
+        theta0, phi0 = self.theta(d, dx0), objective(d)
         if self.theta_max is None:
             self.theta_max = self.theta_max_factor * max(1.0, theta0)
             self.theta_min = self.theta_min_factor * max(1.0, theta0)
-        slope_phi = float(np.vdot(d.lx, dxs[:-1]) + np.vdot(d.lu, dus) + d.hx @ dxs[-1])
+        slope_phi = kernels.cost_slope(d.lx, d.lu, d.hx, dxs, dus)
         alpha = 1.0
         while alpha >= alpha_min:
             v = trials.trial(alpha)
             theta = self.theta(v, trials.accepted()[2])
-            if self.acceptable(theta, v.total_cost, theta0, phi0, slope_phi, alpha):
+            if self.acceptable(theta, objective(v), theta0, phi0, slope_phi, alpha):
                 return alpha
             if alpha == 1.0 and correct is not None and soc_max > 0 and theta >= theta0:
                 if self._second_order_correction(trials, d, v, theta, theta0, phi0, slope_phi, xs, us, soc_max,
@@ -154,7 +158,7 @@ class FilterLineSearch:
             trials.set_direction(xs, step[0], us, step[1])
             w = trials.trial(1.0)
             theta_soc = self.theta(w, trials.accepted()[2])
-            if self.acceptable(theta_soc, w.total_cost, theta0, phi0, slope_phi, 1.0):
+            if self.acceptable(theta_soc, objective(w), theta0, phi0, slope_phi, 1.0):
                 self.soc_step = step
                 return True
             if not theta_soc <= self.kappa_soc * theta_prev:

@@ -28,10 +28,10 @@ from problems.ocp import OCP, StageDerivatives
 from solvers.base import Problem, Solver, SolverOptions
 from solvers.box_rows import BoxRows, PredictedPieces
 from solvers.feasibility_restoration import FeasibilityRestoration, multipliers_exceed
-from solvers.filter_line_search import FilterLineSearch
+from solvers.filter_line_search import FilterLineSearch, objective
 from solvers.bcl import bcl_initial, bcl_update
 from solvers import iddp_kernels as kernels
-from solvers import iddp_loop
+from solvers import iddp_filter_loop, iddp_loop
 from solvers.result import Result
 
 
@@ -415,7 +415,7 @@ def warm_up(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions) -> None:
     """Build (or load the compiled) evaluation functions and load the numba kernels from their
     disk cache, once, before a solve is timed: one pass of every call an iteration makes."""
     if iddp_loop.unsupported(ocp, opt) is None:
-        iddp_loop.compiled_loop(ocp, opt.exact_hessian).run(xs, us, replace(opt, max_iter=0))  # numba's load, once
+        run_compiled_loop(ocp, xs, us, replace(opt, max_iter=0))  # numba's load, once
     be = _BACKENDS[opt.backend](ocp, opt)
     lams, lamT = np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT)
     d = be.derivatives(xs, us, lams, lamT)
@@ -429,6 +429,14 @@ def warm_up(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions) -> None:
         be.slope(d, dxs, dus, lams, lamT, opt.mu_init, duals and (lams, lamT, dlams, dlamT))
     be.set_direction(xs, np.zeros((ocp.N + 1, ocp.space.ndx)), us, np.zeros_like(us))
     be.trial(1.0)
+    if opt.line_search == "filter":  # the filter's and restoration's measures (the Python loop calls them)
+        dx0 = np.zeros(ocp.space.ndx)
+        for l2 in (False, True):
+            kernels.infeasibility(d.c, d.cT, dx0, l2)
+        objective(d)
+        kernels.cost_slope(d.lx, d.lu, d.hx, np.zeros((ocp.N + 1, ocp.space.ndx)), np.zeros_like(us))
+        kernels.largest_multiplier(lams, lamT)
+        kernels.sum_of_squares(dx0)
     if opt.hessian_multipliers == "estimate":
         ocp.values(xs, us)
     if opt.rollout == "nonlinear":
@@ -541,7 +549,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
         theta_k = filt.theta(d, dx0) if resto is not None else None  # the iterate's θ, if restoration may start
         restorable = resto is not None and not resto.active and filt.infeasible(theta_k)  # restoration may begin here
         if restorable and multipliers_exceed(lams, lamT, opt.filter_restoration_multiplier_max):
-            resto.begin(theta_k, d.total_cost, filt)  # a degenerate linearization: no step of eq. (17) from here
+            resto.begin(theta_k, objective(d), filt)  # a degenerate linearization: no step of eq. (17) from here
         while rho <= opt.rho_max and not (resto is not None and resto.active):
             t0 = clock.tic()
             bp = be.backward(d, lams, lam_k, lamT, lamT_k, bcl.mu, rho)
@@ -603,7 +611,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 break  # a rejected step goes to restoration, not to a larger ρ
             rho *= opt.rho_increase
         if alpha is None and restorable and not resto.active:
-            resto.begin(theta_k, d.total_cost, filt)  # no step, or no ρ ≤ rho_max passes
+            resto.begin(theta_k, objective(d), filt)  # no step, or no ρ ≤ rho_max passes
         if resto is not None and resto.active:
             t0 = clock.tic()
             out = resto.step(be, d, dx0, xs, us, opt.alpha_min, opt.ls_beta)
@@ -613,7 +621,7 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, options: IDDPOptions | dic
                 break
             v, alpha = out
             xs, us, dx0 = be.accepted()
-            if resto.done(filt.theta(v, dx0), v.total_cost, filt):
+            if resto.done(filt.theta(v, dx0), objective(v), filt):
                 # the restored point's multipliers are the next SQP step's, unregularized (IPOPT)
                 lams, lamT = np.zeros_like(lams), np.zeros_like(lamT)
                 rho = opt.rho_init
@@ -676,20 +684,30 @@ def _trace_entry(it: int, primal: float, dual: float, prox: float, bcl, rho: flo
                 alpha=alpha, merit=merit_value, cost=cost, omega=bcl.omega, eta=bcl.eta, **extra)
 
 
+def run_compiled_loop(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions):
+    """The OCP's compiled loop from ``(xs, us)``: the filter SQP's (solvers/iddp_filter_loop.py) or the
+    Armijo one's (solvers/iddp_loop.py); `iddp_loop.CompiledLoop.outputs`."""
+    loop = iddp_loop.compiled_loop(ocp, opt.exact_hessian)
+    return iddp_filter_loop.run(loop, xs, us, opt) if opt.line_search == "filter" else loop.run(xs, us, opt)
+
+
 def solve_compiled(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions,
                    callback: Callable[[dict], None] | None = None) -> Result:
-    """`solve` in one numba call (solvers/iddp_loop.py): the same iterates, trace and result; ``callback``
-    gets each iteration's entry after the solve, in order."""
-    code, n, rows, xs, us, lams, lamT, K, final = iddp_loop.compiled_loop(ocp, opt.exact_hessian).run(xs, us, opt)
+    """`solve` in one numba call (solvers/iddp_loop.py, or solvers/iddp_filter_loop.py for the filter): the same
+    iterates, trace and result; ``callback`` gets each iteration's entry after the solve, in order."""
+    code, n, rows, resto_rows, xs, us, lams, lamT, K, final = run_compiled_loop(ocp, xs, us, opt)
     if code == iddp_loop.C_FAILED:
         raise RuntimeError(f"a compiled CasADi function of the OCP returned an error at iteration {n}")
-    trace = [dict(iter=i, **dict(zip(iddp_loop.TRACE_KEYS, map(float, row)))) for i, row in enumerate(rows)]
+    trace = [dict(iter=i, **dict(zip(iddp_loop.TRACE_KEYS, map(float, row))), **({"restoration": True} if r else {}))
+             for i, (row, r) in enumerate(zip(rows, resto_rows))]
     if callback is not None:
         for entry in trace:
             callback(entry)
     status, message = {iddp_loop.CONVERGED: ("converged", ""), iddp_loop.MAX_ITER: ("max_iter", ""),
                        iddp_loop.NON_FINITE: ("diverged", f"non-finite residuals at iteration {n}"),
-                       iddp_loop.RHO_EXCEEDED: ("diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {n}")}[code]
+                       iddp_loop.RHO_EXCEEDED: ("diverged", f"ρ exceeded rho_max={opt.rho_max:g} at iteration {n}"),
+                       iddp_loop.RESTORATION_FAILED: ("diverged", f"feasibility restoration failed at iteration {n}"),
+                       }[code]
     trace.append(dict(iter=len(trace), primal_residual=final["primal_residual"], dual_residual=final["dual_residual"],
                       mu=final["mu"], rho=final["rho"], alpha=float("nan"), merit=float("nan"), cost=final["cost"],
                       omega=final["omega"], eta=final["eta"]))

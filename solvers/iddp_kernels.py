@@ -396,3 +396,88 @@ def merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs
         for i in range(cT.shape[0]):
             dual += (mu * cT[i] - (lamT[i] - lamT_k[i])) * dlamT[i]
     return s - dual / mu
+
+
+# ---- the filter line search's and restoration's measures (solvers/filter_line_search.py,
+# solvers/feasibility_restoration.py). Sequential sums in a fixed order: the Python loop and the compiled
+# one (solvers/iddp_filter_loop.py) call these same kernels, so their decisions agree bit for bit, and they
+# do not depend on the BLAS kernels of the CPU (``np.vdot`` and pairwise ``np.sum`` do).
+
+@njit(cache=True, fastmath=False)
+def sum_of_squares(x):
+    """Σ xᵢ² of a vector, in index order."""
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += x[i] * x[i]
+    return s
+
+
+@njit(cache=True, fastmath=False)
+def squared_infeasibility(c, cT, dx0):
+    """‖c‖² + ‖c_N‖² + ‖x̄₀ ⊖ x₀‖² over the stage rows, the terminal rows and the initial-state residual."""
+    s = 0.0
+    for t in range(c.shape[0]):
+        for i in range(c.shape[1]):
+            s += c[t, i] * c[t, i]
+    return s + sum_of_squares(cT) + sum_of_squares(dx0)
+
+
+@njit(cache=True, fastmath=False)
+def l1_infeasibility(c, cT, dx0):
+    """‖c‖₁ + ‖c_N‖₁ + ‖x̄₀ ⊖ x₀‖₁."""
+    s = 0.0
+    for t in range(c.shape[0]):
+        for i in range(c.shape[1]):
+            s += abs(c[t, i])
+    sT = 0.0
+    for i in range(cT.shape[0]):
+        sT += abs(cT[i])
+    s0 = 0.0
+    for i in range(dx0.shape[0]):
+        s0 += abs(dx0[i])
+    return s + sT + s0
+
+
+@njit(cache=True, fastmath=False)
+def infeasibility(c, cT, dx0, l2):
+    """The filter's θ: ‖·‖₂ (``l2``) or ‖·‖₁ of (c, c_N, x̄₀ ⊖ x₀)."""
+    if l2:
+        return np.sqrt(squared_infeasibility(c, cT, dx0))
+    return l1_infeasibility(c, cT, dx0)
+
+
+@njit(cache=True, fastmath=False)
+def total_cost(costs, h):
+    """φ = Σ_t ℓ_t + h, the stage costs in order, then the terminal cost."""
+    s = 0.0
+    for t in range(costs.shape[0]):
+        s += costs[t]
+    return s + h
+
+
+@njit(cache=True, fastmath=False)
+def cost_slope(lx, lu, hx, dxs, dus):
+    """∇φᵀd = Σ_t (ℓ_xᵀδx_t + ℓ_uᵀδu_t) + h_xᵀδx_N: the objective's directional derivative (the filter's)."""
+    N, ndx = lx.shape
+    s = 0.0
+    for t in range(N):
+        for j in range(ndx):
+            s += lx[t, j] * dxs[t, j]
+        for j in range(lu.shape[1]):
+            s += lu[t, j] * dus[t, j]
+    sT = 0.0
+    for j in range(ndx):
+        sT += hx[j] * dxs[N, j]
+    return s + sT
+
+
+@njit(cache=True, fastmath=False)
+def largest_multiplier(lams, lamT):
+    """‖(λ, λ_N)‖∞, NaN when a multiplier is NaN (``max`` of an empty set: 0)."""
+    worst = 0.0
+    for t in range(lams.shape[0]):
+        for i in range(lams.shape[1]):
+            worst = _inf_update(worst, lams[t, i])
+    for i in range(lamT.shape[0]):
+        worst = _inf_update(worst, lamT[i])
+    return worst

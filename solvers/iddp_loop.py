@@ -11,10 +11,11 @@ over) directly through their addresses, stage by stage, and the same numba kerne
 of the Python loop bit for bit (tested); only the trace's ``cost`` entry is summed in another
 order (it is a read-out, no decision uses it).
 
-It covers the paper's method and the options that do not change the loop's structure (the filter line
-search and the every-step proximal centre of the default `solver=iddp` are not among them: it runs the Python loop):
-linear rollout (eq. 13), AL or PDAL merit, either ρ rule, exact or Gauss–Newton Hessian, any
-integrator and state manifold, compiled stage functions (``compile: true``). Everything else
+It covers the paper's method and the options that do not change the loop's structure: linear rollout
+(eq. 13), AL or PDAL merit, BCL or every-step proximal centre, every ρ rule, exact or Gauss–Newton Hessian,
+any integrator and state manifold, compiled stage functions (``compile: true``); with ``line_search:
+filter`` (the default `solver=iddp`) `CompiledLoop.run` calls the filter SQP's loop,
+`solvers/iddp_filter_loop.py`, on the same buffers. Everything else
 (box rows, the feasible rollout, row scalings, estimated Hessian multipliers, the NumPy
 backend, a phase clock, verbose printing) runs the Python loop (`unsupported` says why).
 A callback gets every iteration's entry after the solve, in order.
@@ -40,8 +41,10 @@ CASADI_SIGNATURE = types.int32(types.uintp, types.uintp, types.uintp, types.uint
 #: trace columns, in the order the loop writes them
 TRACE_KEYS = ("primal_residual", "dual_residual", "prox_residual", "mu", "rho", "alpha", "merit", "cost", "omega",
               "eta")
-#: loop exit codes
-MAX_ITER, CONVERGED, NON_FINITE, RHO_EXCEEDED, C_FAILED = 0, 1, 2, 3, 4
+#: loop exit codes (RESTORATION_FAILED: the filter loop's, solvers/iddp_filter_loop.py)
+MAX_ITER, CONVERGED, NON_FINITE, RHO_EXCEEDED, C_FAILED, RESTORATION_FAILED = 0, 1, 2, 3, 4, 5
+#: rules for ρ after an accepted step (``solver.rho_update``), as the loops' flag
+RHO_RULES = {"always": 0, "unit_ratio": 1, "step_length": 2}
 
 
 class CFunction(WrapperAddressProtocol):
@@ -67,13 +70,10 @@ def unsupported(ocp: OCP, opt, clock=None) -> str | None:
         (opt.backend != "numba", f"backend: {opt.backend}"),
         (ocp.n_inequality > 0, "box rows (limits)"),
         (opt.rollout != "linear", f"rollout: {opt.rollout}"),
-        (opt.rho_update == "step_length", "rho_update: step_length"),
         (opt.mu_dynamics_factor != 1.0, "mu_dynamics_factor != 1"),
         (opt.dynamics_row_scaling != "none", f"dynamics_row_scaling: {opt.dynamics_row_scaling}"),
         (opt.hessian_multipliers != "current", f"hessian_multipliers: {opt.hessian_multipliers}"),
         (opt.multiplier_update != "newton", f"multiplier_update: {opt.multiplier_update}"),
-        (opt.line_search != "armijo", f"line_search: {opt.line_search}"),
-        (opt.proximal_center != "bcl", f"proximal_center: {opt.proximal_center}"),
         (opt.verbose, "verbose: true (prints while it iterates)"),
         (clock is not None, "a phase clock (make bench's breakdown)"),
     )
@@ -117,25 +117,40 @@ class CompiledLoop:
         # a trial point and its values: x_t, u_t, [ℓ; c] per stage, ℓ and c apart, [h; c_N], c_N, α·δx_t
         self.trial = (e((N + 1, nx)), e((N, nu)), e((N, 1 + nc)), e(N), e((N, nc)), e(1 + nT), e(nT), e(ndx))
         self.shape = (N, nx, ndx, nu, nc, nT)
+        self.filter_buffers = None  # the filter loop's (solvers/iddp_filter_loop.py:FilterBuffers), made at first use
 
-    def run(self, xs, us, opt):
-        """Solve from ``(xs, us)`` with zero multipliers: ``(code, iterations, trace, xs, us, λ, λ_N, K, final)``."""
+    def inputs(self, xs, us, opt):
+        """The arrays a loop starts from (the guess, zero multipliers) and writes into, and its options:
+        ``(iterate, trace, restoration rows, reals, flags)``; `outputs` reads them back."""
         N, nx, ndx, nu, nc, nT = self.shape
-        xs, us = np.array(xs, float), np.array(us, float)
-        lams, lamT, lam_k, lamT_k = np.zeros((N, nc)), np.zeros(nT), np.zeros((N, nc)), np.zeros(nT)
-        dx0 = np.empty(ndx)
-        K_last = np.empty((N, nu, ndx))
+        # xs, us, λ, λ_N, λᵏ, λᵏ_N, x̄₀ ⊖ x₀, K
+        iterate = (np.array(xs, float), np.array(us, float), np.zeros((N, nc)), np.zeros(nT), np.zeros((N, nc)),
+                   np.zeros(nT), np.empty(ndx), np.empty((N, nu, ndx)))
         trace = np.full((opt.max_iter + 1, len(TRACE_KEYS)), np.nan)
+        restoration = np.zeros(opt.max_iter + 1, np.bool_)
         reals = np.array([opt.tol_primal, opt.tol_dual, opt.mu_init, opt.mu_factor, opt.mu_max, opt.eta0, opt.omega0,
                           opt.bcl_alpha, opt.bcl_beta, opt.rho_init, opt.rho_min, opt.rho_max, opt.rho_increase,
                           opt.rho_decrease, opt.rho_ratio_low, opt.rho_ratio_high, opt.armijo_c1, opt.ls_beta,
-                          opt.alpha_min])
-        flags = np.array([opt.max_iter, opt.merit == "pdal", opt.rho_update == "unit_ratio"], np.int64)
-        out = solve_loop(*self.fns, self.argp, self.resp, self.iw, self.w, *self.problem, xs, us, lams, lamT, lam_k,
-                         lamT_k, dx0, K_last, *self.derivs, *self.gains, *self.step, *self.trial, reals, flags, trace)
+                          opt.alpha_min, opt.rho_alpha_low, opt.rho_alpha_high])
+        flags = [opt.max_iter, opt.merit == "pdal", RHO_RULES[opt.rho_update], opt.proximal_center == "every_step"]
+        return iterate, trace, restoration, reals, flags
+
+    @staticmethod
+    def outputs(out, iterate, trace, restoration):
+        """``(code, iterations, trace, restoration rows, xs, us, λ, λ_N, K, final)`` from a loop's return value."""
+        xs, us, lams, lamT, _, _, _, K_last = iterate
         code, n_iter, accepted = int(out[0]), int(out[1]), bool(out[2])
         final = dict(zip(("primal_residual", "dual_residual", "mu", "rho", "cost", "omega", "eta"), out[3:]))
-        return code, n_iter, trace[:n_iter], xs, us, lams, lamT, (K_last if accepted else None), final
+        return (code, n_iter, trace[:n_iter], restoration[:n_iter], xs, us, lams, lamT, (K_last if accepted else None),
+                final)
+
+    def run(self, xs, us, opt):
+        """Solve from ``(xs, us)`` with zero multipliers (Armijo on the merit; the filter's loop is
+        `solvers/iddp_filter_loop.py:run`): `outputs`."""
+        iterate, trace, restoration, reals, flags = self.inputs(xs, us, opt)
+        out = solve_loop(*self.fns, self.argp, self.resp, self.iw, self.w, *self.problem, *iterate, *self.derivs,
+                         *self.gains, *self.step, *self.trial, reals, np.array(flags, np.int64), trace)
+        return self.outputs(out, iterate, trace, restoration)
 
 
 def compiled_loop(ocp: OCP, exact_hessian: bool) -> CompiledLoop:
@@ -210,6 +225,26 @@ def _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, alpha, xs, dxs, us, dus,
 
 
 @njit(cache=True)
+def rho_after_step(rule, rho, alpha, ratio, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high, alpha_low,
+                   alpha_high):
+    """ρ after a step accepted at ``alpha`` (`RHO_RULES`): `solvers/iddp.py:rho_from_ratio`,
+    `rho_from_step_length`, or the paper's ×rho_decrease."""
+    if rule == 1:
+        if alpha < 1.0 and ratio < ratio_low:
+            return _pymin(rho_max, rho * rho_inc)
+        if alpha == 1.0 or ratio > ratio_high:
+            return _pymax(rho_min, rho * rho_dec)
+        return rho
+    if rule == 2:
+        if alpha <= alpha_low:
+            return _pymin(rho_max, rho * rho_inc)
+        if alpha >= alpha_high:
+            return _pymax(rho_min, rho * rho_dec)
+        return rho
+    return _pymax(rho_min, rho * rho_dec)
+
+
+@njit(cache=True)
 def _full_step_ratio(v0, unit_merit, slope):
     """`solvers/iddp.py:full_step_ratio`."""
     predicted = -0.5 * slope
@@ -229,10 +264,11 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, 
     """`solvers/iddp.py:solve` for the options `unsupported` admits; arrays are updated in place.
     Returns ``(code, iterations, accepted, primal, dual, μ, ρ, cost, ω, η)`` (the final entry's values)."""
     (tol_p, tol_d, mu0, mu_factor, mu_max, eta0, omega0, bcl_alpha, bcl_beta, rho, rho_min, rho_max, rho_inc,
-     rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min) = (
+     rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min, alpha_low, alpha_high) = (
         reals[0], reals[1], reals[2], reals[3], reals[4], reals[5], reals[6], reals[7], reals[8], reals[9],
-        reals[10], reals[11], reals[12], reals[13], reals[14], reals[15], reals[16], reals[17], reals[18])
-    max_iter, pd, ratio_rule = flags[0], flags[1] != 0, flags[2] != 0
+        reals[10], reals[11], reals[12], reals[13], reals[14], reals[15], reals[16], reals[17], reals[18],
+        reals[19], reals[20])
+    max_iter, pd, rho_rule, every_step = flags[0], flags[1] != 0, flags[2], flags[3] != 0
     N = us.shape[0]
     # x̄₀ ⊖ x₀ of the guess
     argp[0], argp[1], resp[0] = xs[0].ctypes.data, x0.ctypes.data, dx0.ctypes.data
@@ -261,8 +297,12 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, 
         if primal <= tol_p and dual <= tol_d:
             code = CONVERGED
             break
+        if every_step:  # the proximal centre follows the iterate: no inner problem, μ fixed
+            lam_k[:, :] = lams
+            lamT_k[:] = lamT
+            prox = 0.0
         # BCL outer update when the inner (proximal) problem is solved to ω_k, eq. (19) (solvers/bcl.py:bcl_update)
-        for _ in range(20):
+        for _ in range(0 if every_step else 20):
             prox = kernels.prox_inf(c, cT, lams, lam_k, lamT, lamT_k, mu)
             if _pymax(dual, prox) > omega:
                 break
@@ -329,9 +369,6 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, 
         row[0], row[1], row[2], row[3], row[4] = primal, dual, prox, mu, rho
         row[5], row[6], row[7], row[8], row[9] = alpha, v0, cost, omega, eta
         n_iter = it + 1
-        # ρ after an accepted step (solvers/iddp.py:rho_from_ratio, or the paper's ×rho_decrease)
-        if ratio_rule and alpha < 1.0 and ratio < ratio_low:
-            rho = _pymin(rho_max, rho * rho_inc)
-        elif not ratio_rule or alpha == 1.0 or ratio > ratio_high:
-            rho = _pymax(rho_min, rho * rho_dec)
+        rho = rho_after_step(rho_rule, rho, alpha, ratio, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high,
+                             alpha_low, alpha_high)
     return code, n_iter, accepted, primal, dual, mu, rho, cost, omega, eta

@@ -53,7 +53,8 @@ proximal_center: bcl  # bcl (lambda^k, mu by the BCL rule, paper II-C) | every_s
                       # mu = mu_init throughout: SQP with the dual regularization 1/mu)
 hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)
 backend: numba        # numba (compiled kernels + fused CasADi calls) | numpy (the straightforward reference; same iterates)
-loop: compiled        # compiled: the whole solve in one numba call that calls the compiled stage functions (solvers/iddp_loop.py;
+loop: compiled        # compiled: the whole solve in one numba call that calls the compiled stage functions (solvers/iddp_loop.py,
+                      # and solvers/iddp_filter_loop.py for line_search filter;
                       # the Python loop's iterates bit for bit), used when compile, backend numba, the linear rollout and no
                       # limits, row scalings, estimated multipliers or verbose printing; otherwise, and with python, the Python loop
 rollout: linear       # linear (eq. 13, the paper's) | nonlinear (feasible: F = 0 solved along the policy; solver=iddp_feasible)

@@ -1,4 +1,5 @@
-"""IDDP's compiled loop (`solvers/iddp_loop.py`) against its Python loop (`solvers/iddp.py:solve`).
+"""IDDP's compiled loops (`solvers/iddp_loop.py`, and `solvers/iddp_filter_loop.py` for the default's filter
+SQP) against its Python loop (`solvers/iddp.py:solve`).
 
 Both call the same compiled C functions on the same inputs and the same numba kernels on the same
 arrays, in the same order, and take their branches on the same comparisons: the iterates, multipliers,
@@ -12,7 +13,9 @@ from integrators.euler import SemiImplicitEuler
 from integrators.variational import VariationalIntegrator
 from problems import acrobot, ur5_waypoints
 from problems.spec import initial_guess, transcribe
+from runners.bench import group_config
 from solvers import iddp, iddp_loop
+from solvers.filter_line_search import FilterLineSearch
 
 
 def _both(ocp, xs, us, **options):
@@ -91,11 +94,85 @@ def test_options_outside_the_compiled_loop_run_the_python_loop(acrobot_compiled)
     assert iddp_loop.unsupported(ocp, base) is None
     for change in ({"rollout": "nonlinear"}, {"verbose": True}, {"backend": "numpy"}, {"mu_dynamics_factor": 100.0},
                    {"hessian_multipliers": "estimate"}, {"multiplier_update": "primal"},
-                   {"dynamics_row_scaling": "jacobian"}, {"line_search": "filter"}, {"proximal_center": "every_step"},
-                   {"loop": "python"}):
+                   {"dynamics_row_scaling": "jacobian"}, {"loop": "python"}):
         assert iddp_loop.unsupported(ocp, iddp.replace(base, **change)) is not None, change
     assert iddp_loop.unsupported(ocp, base, clock=object()) is not None
     vm = transcribe(spec, SemiImplicitEuler(), 0.05)  # compile=False: no C functions to call
     assert "compile" in iddp_loop.unsupported(vm, base)
     with pytest.raises(ValueError, match="solver.loop"):
         iddp.IDDPOptions(loop="numba").validate()
+
+
+def _default_options(**changes) -> dict:
+    """`configs/solver/iddp.yaml` (the default, the filter SQP) as `IDDPOptions` keys, with ``changes``."""
+    cfg = dict(group_config("solver", "iddp"))
+    return {**{k: v for k, v in cfg.items() if k in iddp.IDDPOptions.__dataclass_fields__}, **changes}
+
+
+class _FilterEvents:
+    """Counts what the Python loop's filter did (so a test knows which branches its comparison covered)."""
+
+    def __init__(self, monkeypatch):
+        self.soc_accepted, self.filters = 0, []
+        soc, init = FilterLineSearch._second_order_correction, FilterLineSearch.__init__
+        events = self
+
+        def counted_soc(filt, *args, **kw):
+            ok = soc(filt, *args, **kw)
+            events.soc_accepted += bool(ok)
+            return ok
+
+        def kept_init(filt, *args, **kw):
+            init(filt, *args, **kw)
+            events.filters.append(filt)
+
+        monkeypatch.setattr(FilterLineSearch, "_second_order_correction", counted_soc)
+        monkeypatch.setattr(FilterLineSearch, "__init__", kept_init)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "variational"])
+@pytest.mark.parametrize("changes", [{}, {"filter_theta_norm": "l1", "filter_restoration": False,
+                                      "filter_restoration_multiplier_max": 0.0},
+                                     {"proximal_center": "bcl", "mu_init": 10.0, "rho_update": "unit_ratio"},
+                                     {"filter_restoration_hessian": "gauss_newton", "rho_update": "always"}],
+                         ids=["default", "l1_fallback", "bcl_unit_ratio", "gauss_newton_restoration"])
+def test_filter_loop_gives_the_python_loops_solve(acrobot_compiled, integrator, changes, monkeypatch):
+    """The default (filter line search, second-order corrections, every-step proximal centre, Crocoddyl's ρ rule)
+    and variants of it, on the acrobot swing-up from hanging: the compiled filter loop's iterates are the
+    Python loop's, bit for bit."""
+    ocps, spec = acrobot_compiled
+    ocp = ocps[integrator]
+    events = _FilterEvents(monkeypatch)
+    python, compiled, seen = _both(ocp, *initial_guess(spec, ocp), **_default_options(max_iter=400, **changes))
+    assert python.status == "converged" and python.iterations >= 15
+    _assert_same(python, compiled, ocp)
+    assert seen == compiled.trace[:-1]
+    if integrator == "euler" and not changes:  # the run whose comparison covers the corrections
+        assert events.soc_accepted > 0
+
+
+def test_filter_loop_through_restoration(monkeypatch):
+    """A UR5 `workspace` instance (q0 = 0, waypoints anywhere: the kinematic singularities of
+    PROTOCOL.md's tenth round) on which the default enters the feasibility restoration phase, leaves it
+    and converges; the filter reset heuristic fires on the way. Same iterates in both loops."""
+    spec = ur5_waypoints.build(seed=157, velocity_weight=0.0, q0=[0.0] * 6, waypoint_spread=3.14159,
+                               terminal_rest="ee_velocity")
+    ocp = transcribe(spec, VariationalIntegrator(), 0.01, compile=True)
+    events = _FilterEvents(monkeypatch)
+    python, compiled, _ = _both(ocp, *initial_guess(spec, ocp), **_default_options())
+    assert python.status == "converged"
+    assert sum(bool(e.get("restoration")) for e in python.trace) > 0
+    assert sum(f.resets for f in events.filters) > 0, [f.resets for f in events.filters]
+    _assert_same(python, compiled, ocp)
+
+
+def test_failed_restoration_is_reported_alike():
+    """A UR5 `workspace` instance on which the default's restoration phase ends in failure (ζ reaches 10⁸ with
+    ‖c‖∞ ≈ 4·10⁻³: PROTOCOL.md's thirteenth round, held-out seed 145): both loops stop with the same diverged
+    status and message at the same iteration, with the same iterates."""
+    spec = ur5_waypoints.build(seed=145, velocity_weight=0.0, q0=[0.0] * 6, waypoint_spread=3.14159,
+                               terminal_rest="ee_velocity")
+    ocp = transcribe(spec, VariationalIntegrator(), 0.01, compile=True)
+    python, compiled, _ = _both(ocp, *initial_guess(spec, ocp), **_default_options())
+    assert python.status == "diverged" and "restoration failed" in python.message
+    _assert_same(python, compiled, ocp)
