@@ -51,8 +51,9 @@ def acrobot_compiled(tmp_path_factory):
 
 
 @pytest.mark.parametrize("integrator", ["euler", "variational"])
-@pytest.mark.parametrize("options", [{}, {"merit": "pdal"}, {"rho_update": "unit_ratio"}, {"exact_hessian": False}],
-                         ids=["paper", "pdal", "unit_ratio", "gauss_newton"])
+@pytest.mark.parametrize("options", [{}, {"merit": "pdal"}, {"rho_update": "unit_ratio"}, {"exact_hessian": False},
+                                     {"rho_update": "step_length", "proximal_center": "every_step", "mu_init": 1e4}],
+                         ids=["paper", "pdal", "unit_ratio", "gauss_newton", "step_length_every_step"])
 def test_compiled_loop_gives_the_python_loops_solve(acrobot_compiled, integrator, options):
     """The acrobot swing-up from hanging (Euler 50 ms: 332 iterations; variational 100 ms: 53, μ from 10 to 1e8):
     BCL updates, backtracking and ρ changes on the way."""
