@@ -21,9 +21,9 @@ from numba import njit
 from solvers import iddp_kernels as kernels
 from solvers.feasibility_restoration import FeasibilityRestoration
 from solvers.filter_line_search import FilterLineSearch
-from solvers.iddp_loop import (C_FAILED, CONVERGED, MAX_ITER, NON_FINITE, RESTORATION_FAILED, RHO_EXCEEDED, _call,
-                               _derivatives,
-                               _full_step_ratio, _pymax, _pymin, _trial, rho_after_step)
+from solvers.iddp_loop import (C_FAILED, MAX_ITER, RESTORATION_FAILED, RHO_EXCEEDED, RUNNING, _call,
+                               _derivatives, _pymax, _trial, armijo_search, bcl_start, iteration_head,
+                               proximal_center, rho_after_step, step_constants, step_multipliers, write_row)
 
 
 
@@ -110,25 +110,154 @@ def _acceptable(theta, phi, theta0, phi0, slope_phi, alpha, fc, fr, entries, fi,
             fi[3] = 0
     fi[2] = 0
     if not f_type:
-        entries[fi[0], 0] = (1.0 - gamma_theta) * theta0
-        entries[fi[0], 1] = phi0 - gamma_phi * theta0
-        fi[0] += 1
+        _filter_add(entries, fi, (1.0 - gamma_theta) * theta0, phi0 - gamma_phi * theta0)
     return True
 
 
 @njit(cache=True)
-def _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, alpha, xs, dxs, us, dus, trial, tdx0, l2):
-    """The trial point at ``alpha``, its x̄₀ ⊖ x₀ and its (θ, φ); ``ok`` False when a C function failed."""
+def _filter_add(entries, fi, theta, phi):
+    """A filter entry (θ, φ)."""
+    entries[fi[0], 0], entries[fi[0], 1] = theta, phi
+    fi[0] += 1
+
+
+@njit(cache=True)
+def _trial_point(f_sv, f_tv, f_int, f_diff, bufs, problem, alpha, xs, dxs, us, dus, trial, tdx0):
+    """The trial point at ``alpha``, its stage values and its x̄₀ ⊖ x₀; False when a C function failed."""
     argp, resp, iw, w = bufs
     P, pT, x0 = problem
     xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
     if not _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, alpha, xs, dxs, us, dus,
                   xt, ut, vals, tcosts, tc, tvals, tcT, adx):
-        return False, np.nan, np.nan
+        return False
     argp[0], argp[1], resp[0] = xt[0].ctypes.data, x0.ctypes.data, tdx0.ctypes.data
-    if not _call(f_diff, argp, resp, iw, w):
+    return _call(f_diff, argp, resp, iw, w)
+
+
+@njit(cache=True)
+def _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, alpha, xs, dxs, us, dus, trial, tdx0, l2):
+    """`_trial_point` and the trial's (θ, φ); ``ok`` False when a C function failed."""
+    if not _trial_point(f_sv, f_tv, f_int, f_diff, bufs, problem, alpha, xs, dxs, us, dus, trial, tdx0):
         return False, np.nan, np.nan
+    xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
     return True, kernels.infeasibility(tc, tcT, tdx0, l2), kernels.total_cost(tcosts, tvals[0])
+
+
+@njit(cache=True)
+def _add(c, cT, dc, dcT, out, outT):
+    """``out = c + dc``, ``outT = c_N + dc_N`` (the second-order correction's constraint values, §2.4)."""
+    for t in range(c.shape[0]):
+        for i in range(c.shape[1]):
+            out[t, i] = c[t, i] + dc[t, i]
+    for i in range(cT.shape[0]):
+        outT[i] = cT[i] + dcT[i]
+
+
+@njit(cache=True)
+def _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, lams, lam_k, lamT, lamT_k, mu, rho,
+                   step, soc_gains, soc_step, trial, tdx0, phi0, fc, fr, entries, fi, flags, ls_beta, alpha_min):
+    """`FilterLineSearch.search` along ``step`` from the iterate of ``derivs`` (objective ``phi0``), with its
+    second-order corrections of a rejected full step (`_second_order_correction`, eq. (17) from
+    ``c_soc ← c_soc + c(x + d_soc)``): ``(ok, α, corrected)``, α = −1 when no step length is accepted; the
+    accepted point is in ``trial`` and ``tdx0``, a corrected step in ``soc_step``."""
+    costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, hxx = derivs
+    dxs, dus, dlams, dlamT = step
+    k2, K2, a2, A2, xi2, Xi2, xiT2, XiT2 = soc_gains
+    sdxs, sdus, sdlams, sdlamT, c_soc, cT_soc = soc_step
+    xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
+    theta_min_factor, kappa_soc, theta_max_factor = fc[6], fc[7], fc[8]
+    l2, soc_max, max_resets, reset_trigger = flags[4] != 0, flags[5], flags[9], flags[10]
+    theta0 = kernels.infeasibility(c, cT, dx0, l2)
+    if fr[2] == 0.0:  # θ_max and θ_min from the first iterate's θ
+        fr[0] = theta_max_factor * _pymax(1.0, theta0)
+        fr[1] = theta_min_factor * _pymax(1.0, theta0)
+        fr[2] = 1.0
+    slope_phi = kernels.cost_slope(lx, lu, hx, dxs, dus)
+    alpha = 1.0
+    while alpha >= alpha_min:
+        ok, theta, phi = _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, alpha, xs, dxs, us, dus, trial,
+                                         tdx0, l2)
+        if not ok:
+            return False, -1.0, False
+        if _acceptable(theta, phi, theta0, phi0, slope_phi, alpha, fc, fr, entries, fi, max_resets, reset_trigger):
+            return True, alpha, False
+        if alpha == 1.0 and soc_max > 0 and theta >= theta0:
+            _add(c, cT, tc, tcT, c_soc, cT_soc)
+            theta_prev = theta
+            for _ in range(soc_max):
+                if not kernels.backward_pass_kernel(H, lx, lu, c_soc, Cx, Cu, Cy, hx, hxx, cT_soc, CT, lams, lam_k,
+                                                    lamT, lamT_k, mu, rho, k2, K2, a2, A2, xi2, Xi2, xiT2, XiT2):
+                    break
+                kernels.linear_rollout_kernel(k2, K2, a2, A2, xi2, Xi2, xiT2, XiT2, dx0, sdxs, sdus, sdlams, sdlamT)
+                ok, theta_soc, phi_soc = _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, 1.0, xs, sdxs, us,
+                                                         sdus, trial, tdx0, l2)
+                if not ok:
+                    return False, -1.0, False
+                if _acceptable(theta_soc, phi_soc, theta0, phi0, slope_phi, 1.0, fc, fr, entries, fi, max_resets,
+                               reset_trigger):
+                    return True, 1.0, True
+                if not theta_soc <= kappa_soc * theta_prev:
+                    break
+                _add(c_soc, cT_soc, tc, tcT, c_soc, cT_soc)
+                theta_prev = theta_soc
+        alpha *= ls_beta
+    return True, -1.0, False
+
+
+@njit(cache=True)
+def _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, gains, step, trial,
+                      tdx0, resto, zeta, fc, exact, ls_beta, alpha_min):
+    """`FeasibilityRestoration.step` from the iterate whose derivatives ``derivs`` holds: ``(ok, α, ζ)``, α = −1
+    when no ζ ≤ zeta_max gives a decrease of ½‖c‖² (the accepted point is in ``trial`` and ``tdx0``)."""
+    argp, resp, iw, w = bufs
+    P, pT, x0 = problem
+    costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, hxx = derivs
+    k, K, a, A, xi, Xi, xiT, XiT = gains
+    dxs, dus, dlams, dlamT = step
+    xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
+    Hr, hxxr, cm, cTm, zlx, zlu, zhx, zl, zT = resto
+    armijo_R, zeta_dec, zeta_inc, zeta_min, zeta_max = fc[10], fc[11], fc[12], fc[14], fc[15]
+    cm[:, :] = c
+    cTm[:] = cT
+    if exact:  # Σᵢ cᵢ∇²cᵢ = H(λ = c) − H(λ = 0): derivatives at λ = 0 and λ = c, in the iterate's buffers
+        if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, zl, zT, costs, lx, lu, c, Cx, Cu, Cy, H,
+                            blob):
+            return False, -1.0, zeta
+        Hr[:, :, :] = H
+        hxxr[:, :] = hxx
+        if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, cm, cTm, costs, lx, lu, c, Cx, Cu, Cy, H,
+                            blob):
+            return False, -1.0, zeta
+        for t in range(H.shape[0]):
+            for i in range(H.shape[1]):
+                for j in range(H.shape[2]):
+                    Hr[t, i, j] = H[t, i, j] - Hr[t, i, j]
+        for i in range(hxx.shape[0]):
+            for j in range(hxx.shape[1]):
+                hxxr[i, j] = hxx[i, j] - hxxr[i, j]
+    else:
+        Hr[:, :, :] = 0.0
+        hxxr[:, :] = 0.0
+    phi0 = 0.5 * kernels.squared_infeasibility(c, cT, dx0)
+    while zeta <= zeta_max:
+        if not kernels.backward_pass_kernel(Hr, zlx, zlu, c, Cx, Cu, Cy, zhx, hxxr, cT, CT, zl, zl, zT, zT, 1.0, zeta,
+                                            k, K, a, A, xi, Xi, xiT, XiT):
+            zeta *= zeta_inc
+            continue
+        kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
+        # the slope of ½‖c‖²: the merit's with no cost, λᵏ = 0, μ = 1; x̄₀ ⊖ x₀ = −δx₀ closes with the step
+        slope = (kernels.merit_slope_kernel(zlx, zlu, Cx, Cu, Cy, zhx, CT, c, cT, zl, zT, 1.0, dxs, dus, False,
+                                            zl, zT, zl, zT) - kernels.sum_of_squares(dx0))
+        alpha = 1.0
+        while alpha >= alpha_min and slope < 0.0:
+            if not _trial_point(f_sv, f_tv, f_int, f_diff, bufs, problem, alpha, xs, dxs, us, dus, trial, tdx0):
+                return False, -1.0, zeta
+            phi = 0.5 * kernels.squared_infeasibility(tc, tcT, tdx0)
+            if math.isfinite(phi) and phi <= phi0 + armijo_R * alpha * slope:
+                return True, alpha, (_pymax(zeta_min, zeta * zeta_dec) if alpha == 1.0 else zeta * zeta_inc)
+            alpha *= ls_beta
+        zeta *= zeta_inc
+    return True, -1.0, zeta
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -145,67 +274,30 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
     k, K, a, A, xi, Xi, xiT, XiT = gains
     dxs, dus, dlams, dlamT = step
     xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
-    k2, K2, a2, A2, xi2, Xi2, xiT2, XiT2 = soc_gains
-    sdxs, sdus, sdlams, sdlamT, c_soc, cT_soc = soc_step
-    H0, hxx0, cm, cTm, zlx, zlu, zhx, zl, zT = resto
-    (tol_p, tol_d, mu0, mu_factor, mu_max, eta0, omega0, bcl_alpha, bcl_beta, rho, rho_min, rho_max, rho_inc,
-     rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min, alpha_low, alpha_high) = (
-        reals[0], reals[1], reals[2], reals[3], reals[4], reals[5], reals[6], reals[7], reals[8], reals[9],
-        reals[10], reals[11], reals[12], reals[13], reals[14], reals[15], reals[16], reals[17], reals[18],
-        reals[19], reals[20])
+    sdlams, sdlamT = soc_step[2], soc_step[3]
+    (tol_p, tol_d, rho, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min,
+     alpha_low, alpha_high) = step_constants(reals)
     rho_init = rho
-    theta_min_factor, kappa_soc, theta_max_factor = fc[6], fc[7], fc[8]
-    kappa_R, armijo_R, zeta_dec, zeta_inc, zeta_init, zeta_min, zeta_max, mult_max = (
-        fc[9], fc[10], fc[11], fc[12], fc[13], fc[14], fc[15], fc[16])
+    kappa_R, zeta_init, mult_max = fc[9], fc[13], fc[16]
     max_iter, pd, rho_rule, every_step = flags[0], flags[1] != 0, flags[2], flags[3] != 0
-    l2, soc_max, fallback, resto_on = flags[4] != 0, flags[5], flags[6] != 0, flags[7] != 0
-    exact_resto, max_resets, reset_trigger = flags[8] != 0, flags[9], flags[10]
-    N = us.shape[0]
+    l2, fallback, resto_on, exact_resto = flags[4] != 0, flags[6] != 0, flags[7] != 0, flags[8] != 0
     fi = np.zeros(4, np.int64)
     fr = np.array([np.nan, np.nan, 0.0])
     argp[0], argp[1], resp[0] = xs[0].ctypes.data, x0.ctypes.data, dx0.ctypes.data
     if not _call(f_diff, argp, resp, iw, w):
-        return C_FAILED, 0, False, np.nan, np.nan, mu0, rho, np.nan, np.nan, np.nan
-    mu = mu0
-    eta = _pymax(eta0 / mu0 ** bcl_alpha, tol_p)
-    omega = _pymax(omega0 / mu0, tol_d)
+        return C_FAILED, 0, False, np.nan, np.nan, reals[2], rho, np.nan, np.nan, np.nan
+    mu, eta, omega = bcl_start(reals)
     resto_active, theta_R, zeta = False, np.nan, zeta_init
     code, n_iter, accepted = MAX_ITER, 0, False
     primal, dual, cost, prox = np.nan, np.nan, np.nan, np.nan
     for it in range(max_iter + 1):
-        if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT,
-                            costs, lx, lu, c, Cx, Cu, Cy, H, blob):
-            code = C_FAILED
+        code, h, cost, primal, dual, mu, eta, omega, prox = iteration_head(
+            f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT, lam_k, lamT_k, dx0,
+            costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, every_step, mu, eta, omega, reals)
+        if code != RUNNING:
             break
-        h = blob[0]
-        cost = kernels.total_cost(costs, h)
-        primal = kernels.primal_inf(c, cT, dx0)
-        dual = kernels.lagrangian_gradient_inf(lx, lu, Cx, Cu, Cy, hx, CT, lams, lamT)
-        if not (math.isfinite(primal) and math.isfinite(dual)):
-            code = NON_FINITE
-            break
-        if primal <= tol_p and dual <= tol_d:
-            code = CONVERGED
-            break
-        if every_step:  # the proximal centre follows the iterate: no inner problem, μ fixed
-            lam_k[:, :] = lams
-            lamT_k[:] = lamT
-            prox = 0.0
-        else:  # BCL outer update, eq. (19) (solvers/bcl.py:bcl_update)
-            for _ in range(20):
-                prox = kernels.prox_inf(c, cT, lams, lam_k, lamT, lamT_k, mu)
-                if _pymax(dual, prox) > omega:
-                    break
-                if primal <= eta:
-                    eta = _pymax(eta / mu ** bcl_beta, tol_p)
-                    omega = _pymax(omega / mu, tol_d)
-                    lam_k[:, :] = lams
-                    lamT_k[:] = lamT
-                else:
-                    mu = _pymin(mu * mu_factor, mu_max)
-                    eta = _pymax(eta0 / mu ** bcl_alpha, tol_p)
-                    omega = _pymax(omega0 / mu, tol_d)
         if it == max_iter:
+            code = MAX_ITER
             break
         v0 = kernels.merit_value(costs, h, c, cT, lam_k, lamT_k, mu, pd, lams, lamT, lams, lamT, 0.0)
         alpha, ratio, soc_used = -1.0, 1.0, False
@@ -215,8 +307,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
             theta_k = kernels.infeasibility(c, cT, dx0, l2)
             restorable = not resto_active and (fr[2] == 0.0 or theta_k > fr[1])
             if restorable and mult_max > 0 and kernels.largest_multiplier(lams, lamT) > mult_max:
-                entries[fi[0], 0], entries[fi[0], 1] = theta_k, cost
-                fi[0] += 1
+                _filter_add(entries, fi, theta_k, cost)  # FeasibilityRestoration.begin
                 resto_active, theta_R, zeta = True, theta_k, zeta_init
         while rho <= rho_max and not resto_active:
             if not kernels.backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k,
@@ -227,77 +318,19 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
             slope = kernels.merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs, dus, pd,
                                                lams, lamT, dlams, dlamT)
             ratio = 1.0
-            # ---- FilterLineSearch.search
-            theta0, phi0 = kernels.infeasibility(c, cT, dx0, l2), cost
-            if fr[2] == 0.0:
-                fr[0] = theta_max_factor * _pymax(1.0, theta0)
-                fr[1] = theta_min_factor * _pymax(1.0, theta0)
-                fr[2] = 1.0
-            slope_phi = kernels.cost_slope(lx, lu, hx, dxs, dus)
-            trial_alpha = 1.0
-            while trial_alpha >= alpha_min:
-                ok, theta, phi = _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, trial_alpha, xs, dxs, us,
-                                                 dus, trial, tdx0, l2)
-                if not ok:
-                    return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
-                if _acceptable(theta, phi, theta0, phi0, slope_phi, trial_alpha, fc, fr, entries, fi, max_resets,
-                               reset_trigger):
-                    alpha = trial_alpha
-                    break
-                if trial_alpha == 1.0 and soc_max > 0 and theta >= theta0:
-                    # ---- FilterLineSearch._second_order_correction: eq. (17) from c_soc ← c_soc + c(x + d_soc)
-                    for t in range(N):
-                        for i in range(c.shape[1]):
-                            c_soc[t, i] = c[t, i] + tc[t, i]
-                    for i in range(cT.shape[0]):
-                        cT_soc[i] = cT[i] + tcT[i]
-                    theta_prev = theta
-                    for _ in range(soc_max):
-                        if not kernels.backward_pass_kernel(H, lx, lu, c_soc, Cx, Cu, Cy, hx, hxx, cT_soc, CT, lams,
-                                                            lam_k, lamT, lamT_k, mu, rho,
-                                                            k2, K2, a2, A2, xi2, Xi2, xiT2, XiT2):
-                            break
-                        kernels.linear_rollout_kernel(k2, K2, a2, A2, xi2, Xi2, xiT2, XiT2, dx0, sdxs, sdus, sdlams,
-                                                      sdlamT)
-                        ok, theta_soc, phi_soc = _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, 1.0, xs,
-                                                                 sdxs, us, sdus, trial, tdx0, l2)
-                        if not ok:
-                            return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
-                        if _acceptable(theta_soc, phi_soc, theta0, phi0, slope_phi, 1.0, fc, fr, entries, fi,
-                                       max_resets, reset_trigger):
-                            soc_used = True
-                            break
-                        if not theta_soc <= kappa_soc * theta_prev:
-                            break
-                        for t in range(N):
-                            for i in range(c.shape[1]):
-                                c_soc[t, i] = c_soc[t, i] + tc[t, i]
-                        for i in range(cT.shape[0]):
-                            cT_soc[i] = cT_soc[i] + tcT[i]
-                        theta_prev = theta_soc
-                    if soc_used:
-                        alpha = 1.0
-                        break
-                trial_alpha *= ls_beta
+            ok, alpha, soc_used = _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, lams,
+                                                 lam_k, lamT, lamT_k, mu, rho, step, soc_gains, soc_step, trial, tdx0,
+                                                 cost, fc, fr, entries, fi, flags, ls_beta, alpha_min)
+            if not ok:
+                return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
             if alpha < 0.0 and fallback:
                 # ---- the merit's Armijo test decides (solvers/iddp.py:_armijo), then the filter restarts
-                trial_alpha = 1.0
-                slack = 1e-13 * _pymax(1.0, abs(v0))
-                bound = c1 * _pymin(slope, 0.0)
-                ratio = _full_step_ratio(v0, math.inf, slope)
-                while trial_alpha >= alpha_min:
-                    ok, theta, phi = _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, trial_alpha, xs, dxs,
-                                                     us, dus, trial, tdx0, l2)
-                    if not ok:
-                        return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
-                    val = kernels.merit_value(tcosts, tvals[0], tc, tcT, lam_k, lamT_k, mu, pd, lams, lamT, dlams,
-                                              dlamT, trial_alpha)
-                    if trial_alpha == 1.0 and math.isfinite(val):
-                        ratio = _full_step_ratio(v0, val, slope)
-                    if math.isfinite(val) and val <= v0 + trial_alpha * bound + slack:
-                        alpha = trial_alpha
-                        break
-                    trial_alpha *= ls_beta
+                ok, alpha, ratio = armijo_search(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, xs, dxs, us, dus, trial,
+                                                 v0, slope, lam_k, lamT_k, mu, pd, lams, lamT, dlams, dlamT, c1,
+                                                 ls_beta, alpha_min)
+                argp[0], argp[1], resp[0] = xt[0].ctypes.data, x0.ctypes.data, tdx0.ctypes.data
+                if not (ok and _call(f_diff, argp, resp, iw, w)):
+                    return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
                 if alpha >= 0.0:
                     fi[0] = 0
             if alpha >= 0.0:
@@ -306,57 +339,15 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
                 break  # a rejected step goes to restoration, not to a larger ρ
             rho *= rho_inc
         if alpha < 0.0 and restorable and not resto_active:
-            entries[fi[0], 0], entries[fi[0], 1] = theta_k, cost
-            fi[0] += 1
+            _filter_add(entries, fi, theta_k, cost)  # FeasibilityRestoration.begin
             resto_active, theta_R, zeta = True, theta_k, zeta_init
         if resto_active:
             # ---- FeasibilityRestoration.step: a Levenberg–Marquardt step on ½‖c‖²
-            cm[:, :] = c
-            cTm[:] = cT
-            if exact_resto:  # Σᵢ cᵢ∇²cᵢ = H(λ = c) − H(λ = 0)
-                if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, zl, zT,
-                                    costs, lx, lu, c, Cx, Cu, Cy, H, blob):
-                    return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
-                H0[:, :, :] = H
-                hxx0[:, :] = hxx
-                if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, cm, cTm,
-                                    costs, lx, lu, c, Cx, Cu, Cy, H, blob):
-                    return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
-                for t in range(N):
-                    for i in range(H.shape[1]):
-                        for j in range(H.shape[2]):
-                            H0[t, i, j] = H[t, i, j] - H0[t, i, j]
-                for i in range(hxx.shape[0]):
-                    for j in range(hxx.shape[1]):
-                        hxx0[i, j] = hxx[i, j] - hxx0[i, j]
-            else:
-                H0[:, :, :] = 0.0
-                hxx0[:, :] = 0.0
-            phi_R0 = 0.5 * kernels.squared_infeasibility(c, cT, dx0)
-            alpha = -1.0
-            while zeta <= zeta_max:
-                if not kernels.backward_pass_kernel(H0, zlx, zlu, c, Cx, Cu, Cy, zhx, hxx0, cT, CT, zl, zl, zT, zT,
-                                                    1.0, zeta, k, K, a, A, xi, Xi, xiT, XiT):
-                    zeta *= zeta_inc
-                    continue
-                kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
-                slope = (kernels.merit_slope_kernel(zlx, zlu, Cx, Cu, Cy, zhx, CT, c, cT, zl, zT, 1.0, dxs, dus, False,
-                                                    zl, zT, zl, zT) - kernels.sum_of_squares(dx0))
-                trial_alpha = 1.0
-                while trial_alpha >= alpha_min and slope < 0.0:
-                    ok, _, _ = _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, trial_alpha, xs, dxs, us,
-                                               dus, trial, tdx0, l2)
-                    if not ok:
-                        return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
-                    phi_R = 0.5 * kernels.squared_infeasibility(tc, tcT, tdx0)
-                    if math.isfinite(phi_R) and phi_R <= phi_R0 + armijo_R * trial_alpha * slope:
-                        zeta = _pymax(zeta_min, zeta * zeta_dec) if trial_alpha == 1.0 else zeta * zeta_inc
-                        alpha = trial_alpha
-                        break
-                    trial_alpha *= ls_beta
-                if alpha >= 0.0:
-                    break
-                zeta *= zeta_inc
+            ok, alpha, zeta = _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0,
+                                                derivs, gains, step, trial, tdx0, resto, zeta, fc, exact_resto,
+                                                ls_beta, alpha_min)
+            if not ok:
+                return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
             if alpha < 0.0:
                 code = RESTORATION_FAILED
                 break
@@ -370,9 +361,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
                 lams[:, :] = 0.0
                 lamT[:] = 0.0
                 rho = rho_init
-            row = trace[it]
-            row[0], row[1], row[2], row[3], row[4] = primal, dual, prox, mu, zeta
-            row[5], row[6], row[7], row[8], row[9] = alpha, np.nan, cost, omega, eta
+            write_row(trace[it], primal, dual, prox, mu, zeta, alpha, np.nan, cost, omega, eta)
             restoration_rows[it] = True
             n_iter = it + 1
             continue
@@ -384,23 +373,13 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
         xs[:, :] = xt
         us[:, :] = ut
         dx0[:] = tdx0
-        if soc_used:
-            for t in range(N):
-                for i in range(lams.shape[1]):
-                    lams[t, i] = lams[t, i] + alpha * sdlams[t, i]
-            for i in range(lamT.shape[0]):
-                lamT[i] = lamT[i] + alpha * sdlamT[i]
+        if soc_used:  # the corrected step's multipliers (FilterLineSearch.soc_step)
+            step_multipliers(lams, lamT, alpha, sdlams, sdlamT)
         else:
-            for t in range(N):
-                for i in range(lams.shape[1]):
-                    lams[t, i] = lams[t, i] + alpha * dlams[t, i]
-            for i in range(lamT.shape[0]):
-                lamT[i] = lamT[i] + alpha * dlamT[i]
+            step_multipliers(lams, lamT, alpha, dlams, dlamT)
         K_last[:, :, :] = K
         accepted = True
-        row = trace[it]
-        row[0], row[1], row[2], row[3], row[4] = primal, dual, prox, mu, rho
-        row[5], row[6], row[7], row[8], row[9] = alpha, v0, cost, omega, eta
+        write_row(trace[it], primal, dual, prox, mu, rho, alpha, v0, cost, omega, eta)
         n_iter = it + 1
         rho = rho_after_step(rho_rule, rho, alpha, ratio, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high,
                              alpha_low, alpha_high)

@@ -474,10 +474,4 @@ def cost_slope(lx, lu, hx, dxs, dus):
 @njit(cache=True, fastmath=False)
 def largest_multiplier(lams, lamT):
     """‖(λ, λ_N)‖∞, NaN when a multiplier is NaN (``max`` of an empty set: 0)."""
-    worst = 0.0
-    for t in range(lams.shape[0]):
-        for i in range(lams.shape[1]):
-            worst = _inf_update(worst, lams[t, i])
-    for i in range(lamT.shape[0]):
-        worst = _inf_update(worst, lamT[i])
-    return worst
+    return primal_inf(lams, lamT, np.zeros(0))

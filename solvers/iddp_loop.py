@@ -43,6 +43,7 @@ TRACE_KEYS = ("primal_residual", "dual_residual", "prox_residual", "mu", "rho", 
               "eta")
 #: loop exit codes (RESTORATION_FAILED: the filter loop's, solvers/iddp_filter_loop.py)
 MAX_ITER, CONVERGED, NON_FINITE, RHO_EXCEEDED, C_FAILED, RESTORATION_FAILED = 0, 1, 2, 3, 4, 5
+RUNNING = -1  #: `iteration_head`: the iteration goes on
 #: rules for ρ after an accepted step (``solver.rho_update``), as the loops' flag
 RHO_RULES = {"always": 0, "unit_ratio": 1, "step_length": 2}
 
@@ -225,6 +226,112 @@ def _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, alpha, xs, dxs, us, dus,
 
 
 @njit(cache=True)
+def armijo_search(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, xs, dxs, us, dus, trial, v0, slope, lam_k, lamT_k, mu,
+                  pd, lams, lamT, dlams, dlamT, c1, ls_beta, alpha_min):
+    """Armijo backtracking on the merit, eq. (23) (solvers/iddp.py:_armijo): ``(ok, α, r)`` with α = −1 when no
+    step in [alpha_min, 1] decreases it enough (the last trial's point is in ``trial``), r the full step's
+    actual/predicted decrease; ``ok`` False when a C function failed."""
+    xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
+    trial_alpha = 1.0
+    slack = 1e-13 * _pymax(1.0, abs(v0))
+    bound = c1 * _pymin(slope, 0.0)
+    ratio = _full_step_ratio(v0, math.inf, slope)
+    while trial_alpha >= alpha_min:
+        if not _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, trial_alpha, xs, dxs, us, dus,
+                      xt, ut, vals, tcosts, tc, tvals, tcT, adx):
+            return False, -1.0, ratio
+        val = kernels.merit_value(tcosts, tvals[0], tc, tcT, lam_k, lamT_k, mu, pd, lams, lamT, dlams, dlamT,
+                                  trial_alpha)
+        if trial_alpha == 1.0 and math.isfinite(val):
+            ratio = _full_step_ratio(v0, val, slope)
+        if math.isfinite(val) and val <= v0 + trial_alpha * bound + slack:
+            return True, trial_alpha, ratio
+        trial_alpha *= ls_beta
+    return True, -1.0, ratio
+
+
+@njit(cache=True)
+def step_constants(reals):
+    """The loops' ``reals`` (`CompiledLoop.inputs`) that the stopping test, the step and ρ read:
+    ``(tol_p, tol_d, ρ₀, ρ_min, ρ_max, ρ×, ρ÷, ratio_low, ratio_high, c₁, β, α_min, α_low, α_high)``."""
+    return (reals[0], reals[1], reals[9], reals[10], reals[11], reals[12], reals[13], reals[14], reals[15],
+            reals[16], reals[17], reals[18], reals[19], reals[20])
+
+
+@njit(cache=True)
+def bcl_start(reals):
+    """μ₀, η₀, ω₀ (solvers/bcl.py:bcl_initial) from the loops' ``reals``."""
+    tol_p, tol_d, mu0, eta0, omega0, bcl_alpha = reals[0], reals[1], reals[2], reals[5], reals[6], reals[7]
+    return mu0, _pymax(eta0 / mu0 ** bcl_alpha, tol_p), _pymax(omega0 / mu0, tol_d)
+
+
+@njit(cache=True)
+def iteration_head(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT, lam_k, lamT_k, dx0,
+                   costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, every_step, mu, eta, omega, reals):
+    """What both loops do first in an iteration: the derivatives at the iterate (eq. 9), the stopping test on
+    ‖c‖∞ and ‖∇L‖∞ (eq. 21), then `proximal_center`. ``(code, h, cost, primal, dual, μ, η, ω, prox)``, code
+    `RUNNING` when the iteration goes on to a step."""
+    if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT, costs, lx, lu, c, Cx, Cu, Cy, H,
+                        blob):
+        return C_FAILED, np.nan, np.nan, np.nan, np.nan, mu, eta, omega, np.nan
+    h = blob[0]
+    cost = kernels.total_cost(costs, h)
+    primal = kernels.primal_inf(c, cT, dx0)
+    dual = kernels.lagrangian_gradient_inf(lx, lu, Cx, Cu, Cy, hx, CT, lams, lamT)
+    if not (math.isfinite(primal) and math.isfinite(dual)):
+        return NON_FINITE, h, cost, primal, dual, mu, eta, omega, np.nan
+    if primal <= reals[0] and dual <= reals[1]:
+        return CONVERGED, h, cost, primal, dual, mu, eta, omega, np.nan
+    mu, eta, omega, prox = proximal_center(every_step, c, cT, lams, lam_k, lamT, lamT_k, primal, dual, mu, eta, omega,
+                                           reals)
+    return RUNNING, h, cost, primal, dual, mu, eta, omega, prox
+
+
+@njit(cache=True)
+def proximal_center(every_step, c, cT, lams, lam_k, lamT, lamT_k, primal, dual, mu, eta, omega, reals):
+    """λᵏ and μ, η, ω after the stopping test: λᵏ ← λ at every step (μ fixed), or the BCL outer update when
+    the inner (proximal) problem is solved to ω_k, eq. (19) (solvers/bcl.py:bcl_update). ``(μ, η, ω, prox)``."""
+    if every_step:
+        lam_k[:, :] = lams
+        lamT_k[:] = lamT
+        return mu, eta, omega, 0.0
+    tol_p, tol_d, mu_factor, mu_max, eta0, omega0, bcl_alpha, bcl_beta = (
+        reals[0], reals[1], reals[3], reals[4], reals[5], reals[6], reals[7], reals[8])
+    prox = np.nan
+    for _ in range(20):
+        prox = kernels.prox_inf(c, cT, lams, lam_k, lamT, lamT_k, mu)
+        if _pymax(dual, prox) > omega:
+            break
+        if primal <= eta:
+            eta = _pymax(eta / mu ** bcl_beta, tol_p)
+            omega = _pymax(omega / mu, tol_d)
+            lam_k[:, :] = lams
+            lamT_k[:] = lamT
+        else:
+            mu = _pymin(mu * mu_factor, mu_max)
+            eta = _pymax(eta0 / mu ** bcl_alpha, tol_p)
+            omega = _pymax(omega0 / mu, tol_d)
+    return mu, eta, omega, prox
+
+
+@njit(cache=True)
+def step_multipliers(lams, lamT, alpha, dlams, dlamT):
+    """λ ← λ + αδλ, λ_N ← λ_N + αδλ_N (eq. 13), in place."""
+    for t in range(lams.shape[0]):
+        for i in range(lams.shape[1]):
+            lams[t, i] = lams[t, i] + alpha * dlams[t, i]
+    for i in range(lamT.shape[0]):
+        lamT[i] = lamT[i] + alpha * dlamT[i]
+
+
+@njit(cache=True)
+def write_row(row, primal, dual, prox, mu, rho, alpha, merit, cost, omega, eta):
+    """One iteration's trace entry, in `TRACE_KEYS` order."""
+    row[0], row[1], row[2], row[3], row[4] = primal, dual, prox, mu, rho
+    row[5], row[6], row[7], row[8], row[9] = alpha, merit, cost, omega, eta
+
+
+@njit(cache=True)
 def rho_after_step(rule, rho, alpha, ratio, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high, alpha_low,
                    alpha_high):
     """ρ after a step accepted at ``alpha`` (`RHO_RULES`): `solvers/iddp.py:rho_from_ratio`,
@@ -263,59 +370,24 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, 
                reals, flags, trace):
     """`solvers/iddp.py:solve` for the options `unsupported` admits; arrays are updated in place.
     Returns ``(code, iterations, accepted, primal, dual, μ, ρ, cost, ω, η)`` (the final entry's values)."""
-    (tol_p, tol_d, mu0, mu_factor, mu_max, eta0, omega0, bcl_alpha, bcl_beta, rho, rho_min, rho_max, rho_inc,
-     rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min, alpha_low, alpha_high) = (
-        reals[0], reals[1], reals[2], reals[3], reals[4], reals[5], reals[6], reals[7], reals[8], reals[9],
-        reals[10], reals[11], reals[12], reals[13], reals[14], reals[15], reals[16], reals[17], reals[18],
-        reals[19], reals[20])
+    (tol_p, tol_d, rho, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min,
+     alpha_low, alpha_high) = step_constants(reals)
     max_iter, pd, rho_rule, every_step = flags[0], flags[1] != 0, flags[2], flags[3] != 0
-    N = us.shape[0]
     # x̄₀ ⊖ x₀ of the guess
     argp[0], argp[1], resp[0] = xs[0].ctypes.data, x0.ctypes.data, dx0.ctypes.data
     if not _call(f_diff, argp, resp, iw, w):
-        return C_FAILED, 0, False, np.nan, np.nan, mu0, rho, np.nan, np.nan, np.nan
-    # BCL (solvers/bcl.py:bcl_initial)
-    mu = mu0
-    eta = _pymax(eta0 / mu0 ** bcl_alpha, tol_p)
-    omega = _pymax(omega0 / mu0, tol_d)
+        return C_FAILED, 0, False, np.nan, np.nan, reals[2], rho, np.nan, np.nan, np.nan
+    mu, eta, omega = bcl_start(reals)
     code, n_iter, accepted = MAX_ITER, 0, False
     primal, dual, cost, prox = np.nan, np.nan, np.nan, np.nan
     for it in range(max_iter + 1):
-        if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT,
-                            costs, lx, lu, c, Cx, Cu, Cy, H, blob):
-            code = C_FAILED
+        code, h, cost, primal, dual, mu, eta, omega, prox = iteration_head(
+            f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT, lam_k, lamT_k, dx0,
+            costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, every_step, mu, eta, omega, reals)
+        if code != RUNNING:
             break
-        h = blob[0]
-        cost = h
-        for t in range(N):
-            cost += costs[t]
-        primal = kernels.primal_inf(c, cT, dx0)
-        dual = kernels.lagrangian_gradient_inf(lx, lu, Cx, Cu, Cy, hx, CT, lams, lamT)
-        if not (math.isfinite(primal) and math.isfinite(dual)):
-            code = NON_FINITE
-            break
-        if primal <= tol_p and dual <= tol_d:
-            code = CONVERGED
-            break
-        if every_step:  # the proximal centre follows the iterate: no inner problem, μ fixed
-            lam_k[:, :] = lams
-            lamT_k[:] = lamT
-            prox = 0.0
-        # BCL outer update when the inner (proximal) problem is solved to ω_k, eq. (19) (solvers/bcl.py:bcl_update)
-        for _ in range(0 if every_step else 20):
-            prox = kernels.prox_inf(c, cT, lams, lam_k, lamT, lamT_k, mu)
-            if _pymax(dual, prox) > omega:
-                break
-            if primal <= eta:
-                eta = _pymax(eta / mu ** bcl_beta, tol_p)
-                omega = _pymax(omega / mu, tol_d)
-                lam_k[:, :] = lams
-                lamT_k[:] = lamT
-            else:
-                mu = _pymin(mu * mu_factor, mu_max)
-                eta = _pymax(eta0 / mu ** bcl_alpha, tol_p)
-                omega = _pymax(omega0 / mu, tol_d)
         if it == max_iter:
+            code = MAX_ITER
             break
         v0 = kernels.merit_value(costs, h, c, cT, lam_k, lamT_k, mu, pd, lams, lamT, lams, lamT, 0.0)
         alpha, ratio = -1.0, 1.0
@@ -327,23 +399,11 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, 
             kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
             slope = kernels.merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs, dus, pd,
                                                lams, lamT, dlams, dlamT)
-            # Armijo backtracking on the merit, eq. (23) (solvers/iddp.py:_armijo)
-            trial_alpha = 1.0
-            slack = 1e-13 * _pymax(1.0, abs(v0))
-            bound = c1 * _pymin(slope, 0.0)
-            ratio = _full_step_ratio(v0, math.inf, slope)
-            while trial_alpha >= alpha_min:
-                if not _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, trial_alpha, xs, dxs, us, dus,
-                              xt, ut, vals, tcosts, tc, tvals, tcT, adx):
-                    return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
-                val = kernels.merit_value(tcosts, tvals[0], tc, tcT, lam_k, lamT_k, mu, pd, lams, lamT, dlams, dlamT,
-                                          trial_alpha)
-                if trial_alpha == 1.0 and math.isfinite(val):
-                    ratio = _full_step_ratio(v0, val, slope)
-                if math.isfinite(val) and val <= v0 + trial_alpha * bound + slack:
-                    alpha = trial_alpha
-                    break
-                trial_alpha *= ls_beta
+            ok, alpha, ratio = armijo_search(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, xs, dxs, us, dus,
+                                             (xt, ut, vals, tcosts, tc, tvals, tcT, adx), v0, slope, lam_k, lamT_k, mu,
+                                             pd, lams, lamT, dlams, dlamT, c1, ls_beta, alpha_min)
+            if not ok:
+                return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
             if alpha >= 0.0:
                 break
             rho *= rho_inc
@@ -358,16 +418,10 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, 
         if not _call(f_diff, argp, resp, iw, w):
             code = C_FAILED
             break
-        for t in range(N):
-            for i in range(lams.shape[1]):
-                lams[t, i] = lams[t, i] + alpha * dlams[t, i]
-        for i in range(lamT.shape[0]):
-            lamT[i] = lamT[i] + alpha * dlamT[i]
+        step_multipliers(lams, lamT, alpha, dlams, dlamT)
         K_last[:, :, :] = K
         accepted = True
-        row = trace[it]
-        row[0], row[1], row[2], row[3], row[4] = primal, dual, prox, mu, rho
-        row[5], row[6], row[7], row[8], row[9] = alpha, v0, cost, omega, eta
+        write_row(trace[it], primal, dual, prox, mu, rho, alpha, v0, cost, omega, eta)
         n_iter = it + 1
         rho = rho_after_step(rho_rule, rho, alpha, ratio, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high,
                              alpha_low, alpha_high)
