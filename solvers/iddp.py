@@ -415,6 +415,8 @@ def warm_up(ocp: OCP, xs: np.ndarray, us: np.ndarray, opt: IDDPOptions) -> None:
     """Build (or load the compiled) evaluation functions and load the numba kernels from their
     disk cache, once, before a solve is timed: one pass of every call an iteration makes."""
     if iddp_loop.unsupported(ocp, opt) is None:
+        if opt.line_search == "filter":  # the timed solve's buffers, made here
+            iddp_filter_loop.buffers(iddp_loop.compiled_loop(ocp, opt.exact_hessian), opt.max_iter)
         run_compiled_loop(ocp, xs, us, replace(opt, max_iter=0))  # numba's load, once
     be = _BACKENDS[opt.backend](ocp, opt)
     lams, lamT = np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT)

@@ -35,12 +35,17 @@ def filter_constants(opt) -> np.ndarray:
                      r().zeta_init, r().zeta_min, r().zeta_max, opt.filter_restoration_multiplier_max])
 
 
+def buffers(loop, max_iter: int) -> "FilterBuffers":
+    """The loop's `FilterBuffers` for solves of up to ``max_iter`` iterations (made once, kept by ``loop``)."""
+    if loop.filter_buffers is None or loop.filter_buffers.entries.shape[0] < max_iter + 2:
+        loop.filter_buffers = FilterBuffers(loop.shape, loop.derivs[7].shape[1], max_iter)
+    return loop.filter_buffers
+
+
 def run(loop, xs, us, opt):
     """`iddp_loop.CompiledLoop.run` for ``line_search: filter``: the same inputs and outputs, this module's loop."""
     iterate, trace, restoration, reals, flags = loop.inputs(xs, us, opt)
-    if loop.filter_buffers is None or loop.filter_buffers.entries.shape[0] < opt.max_iter + 2:
-        loop.filter_buffers = FilterBuffers(loop.shape, loop.derivs[7].shape[1], opt.max_iter)
-    b = loop.filter_buffers
+    b = buffers(loop, opt.max_iter)
     flags += [opt.filter_theta_norm == "l2", opt.soc_max, opt.filter_fallback, opt.filter_restoration,
               opt.filter_restoration_hessian == "exact", opt.filter_max_resets, opt.filter_reset_trigger]
     out = solve_loop(*loop.fns, loop.argp, loop.resp, loop.iw, loop.w, loop.problem, iterate, loop.derivs, loop.gains,

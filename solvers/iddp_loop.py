@@ -26,17 +26,14 @@ import ctypes
 import math
 
 import numpy as np
-import numba.experimental.function_type  # noqa: F401 — registers the typing of function addresses
+from llvmlite import ir
 from numba import njit, types
-from numba.core.types.function_type import WrapperAddressProtocol
+from numba.extending import intrinsic
 
 from problems import codegen
 from problems.ocp import OCP
 from solvers import iddp_kernels as kernels
 
-#: ``int f(const double** arg, double** res, casadi_int* iw, double* w, int mem)``, CasADi's generated C
-#: signature, with every pointer as an address (the same registers on x86-64 and aarch64)
-CASADI_SIGNATURE = types.int32(types.uintp, types.uintp, types.uintp, types.uintp, types.int32)
 
 #: trace columns, in the order the loop writes them
 TRACE_KEYS = ("primal_residual", "dual_residual", "prox_residual", "mu", "rho", "alpha", "merit", "cost", "omega",
@@ -48,18 +45,9 @@ RUNNING = -1  #: `iteration_head`: the iteration goes on
 RHO_RULES = {"always": 0, "unit_ratio": 1, "step_length": 2}
 
 
-class CFunction(WrapperAddressProtocol):
-    """A compiled CasADi function as numba sees it: its address and signature (the library stays loaded)."""
-
-    def __init__(self, library, name: str):
-        self.library, self.name = library, name
-        self._address = ctypes.cast(getattr(library, name), ctypes.c_void_p).value
-
-    def __wrapper_address__(self) -> int:
-        return self._address
-
-    def signature(self):
-        return CASADI_SIGNATURE
+def function_address(library, name: str) -> int:
+    """The address of the compiled CasADi function ``name`` in a loaded ``library`` (kept loaded by its owner)."""
+    return ctypes.cast(getattr(library, name), ctypes.c_void_p).value
 
 
 def unsupported(ocp: OCP, opt, clock=None) -> str | None:
@@ -96,7 +84,9 @@ class CompiledLoop:
             paths[key] = codegen.compiled_path(fn, ocp.cache_dir)
             fns[key] = codegen._load(fn.name(), paths[key])
         self._libraries = {str(p): ctypes.CDLL(str(p)) for p in set(paths.values())}
-        self.fns = tuple(CFunction(self._libraries[str(paths[k])], fns[k].name())
+        # the functions go to the loops as plain addresses: an integer argument costs numba's dispatcher nothing
+        # to type, a first-class function object about 25 µs per call
+        self.fns = tuple(function_address(self._libraries[str(paths[k])], fns[k].name())
                          for k in ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"))
         # one set of pointer and work arrays serves every function (they are called one after another)
         self.argp = np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp)
@@ -166,9 +156,28 @@ def compiled_loop(ocp: OCP, exact_hessian: bool) -> CompiledLoop:
 # the loop (numba). Every comparison and min/max below is written the way `solvers/iddp.py` evaluates it in
 # Python (``max(a, b)`` keeps ``a`` unless ``b > a``), so that the two loops take the same branches.
 
+@intrinsic
+def _casadi_call(typingctx, address, arg, res, iw, w):
+    """``((int (*)(const double**, double**, casadi_int*, double*, int)) address)(arg, res, iw, w, 0)``: CasADi's
+    generated C signature, every pointer given as an address."""
+    if not all(isinstance(t, types.Integer) for t in (address, arg, res, iw, w)):
+        return None
+    sig = types.int32(address, arg, res, iw, w)
+
+    def codegen(context, builder, signature, args):
+        i8p = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.IntType(32), [i8p, i8p, i8p, i8p, ir.IntType(32)])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        ptrs = [builder.inttoptr(a, i8p) for a in args[1:]]
+        return builder.call(fn, [*ptrs, ir.Constant(ir.IntType(32), 0)])
+
+    return sig, codegen
+
+
 @njit(cache=True)
 def _call(fn, argp, resp, iw, w) -> bool:
-    return fn(argp.ctypes.data, resp.ctypes.data, iw.ctypes.data, w.ctypes.data, np.int32(0)) == 0
+    """Call the compiled CasADi function at address ``fn`` on the pointer arrays; True when it returns 0."""
+    return _casadi_call(fn, argp.ctypes.data, resp.ctypes.data, iw.ctypes.data, w.ctypes.data) == 0
 
 
 @njit(cache=True)
