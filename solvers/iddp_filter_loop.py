@@ -29,10 +29,10 @@ from solvers.iddp_loop import (C_FAILED, MAX_ITER, RESTORATION_FAILED, RHO_EXCEE
 
 def filter_constants(opt) -> np.ndarray:
     """The filter's and restoration's constants, in the order `solve_loop` unpacks them."""
-    f, r = FilterLineSearch, FeasibilityRestoration
+    f, r = FilterLineSearch, FeasibilityRestoration()
     return np.array([f.gamma_theta, f.gamma_phi, f.eta_phi, f.delta, f.s_theta, f.s_phi, f.theta_min_factor,
                      f.kappa_soc, opt.filter_theta_max_factor, r.kappa, r.armijo, r.zeta_decrease, r.zeta_increase,
-                     r().zeta_init, r().zeta_min, r().zeta_max, opt.filter_restoration_multiplier_max])
+                     r.zeta_init, r.zeta_min, r.zeta_max, opt.filter_restoration_multiplier_max])
 
 
 def buffers(loop, max_iter: int) -> "FilterBuffers":
@@ -160,8 +160,9 @@ def _add(c, cT, dc, dcT, out, outT):
 
 @njit(cache=True)
 def _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, lams, lam_k, lamT, lamT_k, mu, rho,
-                   step, soc_gains, soc_step, trial, tdx0, phi0, fc, fr, entries, fi, flags, ls_beta, alpha_min):
-    """`FilterLineSearch.search` along ``step`` from the iterate of ``derivs`` (objective ``phi0``), with its
+                   step, soc_gains, soc_step, trial, tdx0, theta0, phi0, fc, fr, entries, fi, flags, ls_beta,
+                   alpha_min):
+    """`FilterLineSearch.search` along ``step`` from the iterate of ``derivs`` (measures ``theta0``, ``phi0``), with its
     second-order corrections of a rejected full step (`_second_order_correction`, eq. (17) from
     ``c_soc ← c_soc + c(x + d_soc)``): ``(ok, α, corrected)``, α = −1 when no step length is accepted; the
     accepted point is in ``trial`` and ``tdx0``, a corrected step in ``soc_step``."""
@@ -172,7 +173,6 @@ def _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs
     xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
     theta_min_factor, kappa_soc, theta_max_factor = fc[6], fc[7], fc[8]
     l2, soc_max, max_resets, reset_trigger = flags[4] != 0, flags[5], flags[9], flags[10]
-    theta0 = kernels.infeasibility(c, cT, dx0, l2)
     if fr[2] == 0.0:  # θ_max and θ_min from the first iterate's θ
         fr[0] = theta_max_factor * _pymax(1.0, theta0)
         fr[1] = theta_min_factor * _pymax(1.0, theta0)
@@ -280,8 +280,8 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
     dxs, dus, dlams, dlamT = step
     xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
     sdlams, sdlamT = soc_step[2], soc_step[3]
-    (tol_p, tol_d, rho, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min,
-     alpha_low, alpha_high) = step_constants(reals)
+    (rho, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min, alpha_low,
+     alpha_high) = step_constants(reals)
     rho_init = rho
     kappa_R, zeta_init, mult_max = fc[9], fc[13], fc[16]
     max_iter, pd, rho_rule, every_step = flags[0], flags[1] != 0, flags[2], flags[3] != 0
@@ -307,9 +307,8 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
         v0 = kernels.merit_value(costs, h, c, cT, lam_k, lamT_k, mu, pd, lams, lamT, lams, lamT, 0.0)
         alpha, ratio, soc_used = -1.0, 1.0, False
         restorable = False
-        theta_k = np.nan
+        theta_k = kernels.infeasibility(c, cT, dx0, l2)  # the iterate's θ: restoration's test and the search's θ₀
         if resto_on:
-            theta_k = kernels.infeasibility(c, cT, dx0, l2)
             restorable = not resto_active and (fr[2] == 0.0 or theta_k > fr[1])
             if restorable and mult_max > 0 and kernels.largest_multiplier(lams, lamT) > mult_max:
                 _filter_add(entries, fi, theta_k, cost)  # FeasibilityRestoration.begin
@@ -325,7 +324,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
             ratio = 1.0
             ok, alpha, soc_used = _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, lams,
                                                  lam_k, lamT, lamT_k, mu, rho, step, soc_gains, soc_step, trial, tdx0,
-                                                 cost, fc, fr, entries, fi, flags, ls_beta, alpha_min)
+                                                 theta_k, cost, fc, fr, entries, fi, flags, ls_beta, alpha_min)
             if not ok:
                 return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
             if alpha < 0.0 and fallback:

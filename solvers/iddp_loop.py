@@ -261,10 +261,10 @@ def armijo_search(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, xs, dxs, us, dus,
 
 @njit(cache=True)
 def step_constants(reals):
-    """The loops' ``reals`` (`CompiledLoop.inputs`) that the stopping test, the step and ρ read:
-    ``(tol_p, tol_d, ρ₀, ρ_min, ρ_max, ρ×, ρ÷, ratio_low, ratio_high, c₁, β, α_min, α_low, α_high)``."""
-    return (reals[0], reals[1], reals[9], reals[10], reals[11], reals[12], reals[13], reals[14], reals[15],
-            reals[16], reals[17], reals[18], reals[19], reals[20])
+    """The loops' ``reals`` (`CompiledLoop.inputs`) that the step and ρ read:
+    ``(ρ₀, ρ_min, ρ_max, ρ×, ρ÷, ratio_low, ratio_high, c₁, β, α_min, α_low, α_high)``."""
+    return (reals[9], reals[10], reals[11], reals[12], reals[13], reals[14], reals[15], reals[16], reals[17],
+            reals[18], reals[19], reals[20])
 
 
 @njit(cache=True)
@@ -379,8 +379,8 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, 
                reals, flags, trace):
     """`solvers/iddp.py:solve` for the options `unsupported` admits; arrays are updated in place.
     Returns ``(code, iterations, accepted, primal, dual, μ, ρ, cost, ω, η)`` (the final entry's values)."""
-    (tol_p, tol_d, rho, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min,
-     alpha_low, alpha_high) = step_constants(reals)
+    (rho, rho_min, rho_max, rho_inc, rho_dec, ratio_low, ratio_high, c1, ls_beta, alpha_min, alpha_low,
+     alpha_high) = step_constants(reals)
     max_iter, pd, rho_rule, every_step = flags[0], flags[1] != 0, flags[2], flags[3] != 0
     # x̄₀ ⊖ x₀ of the guess
     argp[0], argp[1], resp[0] = xs[0].ctypes.data, x0.ctypes.data, dx0.ctypes.data
