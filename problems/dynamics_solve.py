@@ -143,7 +143,11 @@ class StageNewton:
         # compiled with the OCP, evaluated on bound NumPy memory: a shooting solver calls it per stage,
         # Newton step and trial, where converting arrays to and from DM cost more than the evaluation
         FJ_fn = ca.Function("stage_F_and_Fy", [x, u, p, y], [ca.densify(F0), ca.densify(Jy)])
-        fj = BufferedFunction(ocp.maybe_compiled(FJ_fn), None, persistent=True)
+        #: ``(x, u, p, y) -> (F, F_y)`` (F_y dense, column-major), and its shared library when compiled (None
+        #: otherwise): what a compiled rollout calls (solvers/ddp_newton_rollout.py)
+        self.function = ocp.maybe_compiled(FJ_fn)
+        self.library = ocp.libraries.get(FJ_fn.name()) if ocp.compile else None
+        fj = BufferedFunction(self.function, None, persistent=True)
 
         def FJ(*args):
             r, JyT = fj.call_all(*args)  # (1, nd) and F_yᵀ (ndx, nd): outputs come back transposed

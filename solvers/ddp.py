@@ -71,6 +71,7 @@ from problems import validation as check
 from solvers.base import Problem, Solver, SolverOptions
 from solvers.ddp_backward import backward_pass, backward_pass_compiled, reduced_gradient
 from solvers.ddp_model import ResidualGaussNewton, linearize
+from solvers.ddp_newton_rollout import CompiledNewtonRollout
 from solvers.ddp_rollout import make_rollout
 from solvers.result import Result
 
@@ -104,7 +105,7 @@ class DDPOptions(SolverOptions):
     hessian: str = "residual"
     newton_tol: float = 1e-10  #: implicit schemes: ‖F‖∞ tolerance of the per-stage Newton solve
     newton_max_iter: int = 50  #: implicit schemes: Newton iterations per stage (per attempt)
-    backend: str = "numba"  #: backward pass: numba (compiled loops) | numpy (reference)
+    backend: str = "numba"  #: numba (compiled backward pass and implicit Newton rollout, same iterates) | numpy (reference)
     verbose: bool = False
     print_every: int = 1
     penalty_weight: float = 600.0  #: the plug-in's transcription: w_g of the penalty w_g‖r‖² (eq. 32)
@@ -157,7 +158,8 @@ def solve(ocp: OCP, xs0: np.ndarray, us0: np.ndarray, dynamics, options: DDPOpti
                          "dt, w_g)); use hessian='cost' for a bare OCP")
     if opt.hessian == "cost":
         gn = None
-    rollout = make_rollout(dynamics, ocp.space, N, ocp.maybe_compiled if ocp.compile else None)
+    rollout = make_rollout(dynamics, ocp.space, N, ocp.maybe_compiled if ocp.compile else None,
+                           compiled_newton=opt.backend == "numba")
     backward = backward_pass_compiled if opt.backend == "numba" else backward_pass
     fddp = opt.variant == "fddp"
     alphas = [2.0 ** -i for i in range(opt.n_alphas)]
@@ -294,7 +296,11 @@ class DDP(Solver):
         lin = linearize(ocp, xs, us, self._gn)
         reduced_gradient(lin)
         if self.opt.backend == "numba":
-            backward_pass_compiled(lin, 1.0, True)
+            bp = backward_pass_compiled(lin, 1.0, True)
+            if isinstance(self._dynamics, StageNewton) and bp is not None:  # the compiled rollout's libraries, kernels
+                rollout = make_rollout(self._dynamics, ocp.space, ocp.N, compiled_newton=True)
+                if isinstance(rollout, CompiledNewtonRollout):
+                    rollout(ocp.x0, xs, us, np.zeros_like(lin.fs), np.zeros_like(bp.k), bp.K, lin)
 
     def run(self) -> None:
         p = self._problem

@@ -9,6 +9,7 @@ import numpy as np
 
 from problems.buffered import BufferedFunction
 from problems.dynamics_solve import StageNewton
+from solvers import ddp_newton_rollout
 from solvers.ddp_model import Linearization
 
 
@@ -79,11 +80,14 @@ class NewtonRollout:
         return xs_try, us_try, 0
 
 
-def make_rollout(dynamics, space, N: int, compile_fn: Callable | None = None):
+def make_rollout(dynamics, space, N: int, compile_fn: Callable | None = None, compiled_newton: bool = False):
     """``dynamics``: a CasADi ``φ(x, u)`` (explicit) or a `StageNewton` (implicit);
-    ``compile_fn`` compiles the explicit stage function (C code generation)."""
+    ``compile_fn`` compiles the explicit stage function (C code generation); ``compiled_newton``: an implicit
+    scheme's rollout runs as one numba call (`solvers/ddp_newton_rollout.py`, same trial points) when it can."""
     if isinstance(dynamics, ca.Function):
         return ExplicitRollout(dynamics, space, N, compile_fn)
     if isinstance(dynamics, StageNewton):
+        if compiled_newton and ddp_newton_rollout.unsupported(dynamics) is None:
+            return ddp_newton_rollout.compiled_newton_rollout(dynamics)
         return NewtonRollout(dynamics, space, N)
     raise TypeError(f"dynamics must be a casadi.Function phi(x, u) or a StageNewton, got {type(dynamics).__name__}")

@@ -21,7 +21,7 @@ th_grad: 1.0e-12         # |d1| below this accepts any descent step (flat model)
 n_alphas: 10             # line search alpha in {1, 1/2, ..., 2^(1-n_alphas)}
 newton_tol: 1.0e-10      # implicit integrators (variational): |F|_inf tolerance of the per-stage Newton rollout
 newton_max_iter: 50      # implicit integrators: Newton iterations per stage (a failure rejects the trial step)
-backend: numba           # backward pass: numba (compiled loops) | numpy (reference implementation)
+backend: numba           # numba: compiled backward pass and (implicit schemes) Newton rollout, same iterates | numpy: reference code
 compile: true            # compile the OCP's stage functions to C (cached on disk), as iddp's `compile`; a
                          # UR5 solve 2.7x (Euler), 10x (RK4), 2.6x (variational) faster than the CasADi VM, after
                          # a one-time build of 20-40 s per integrator
