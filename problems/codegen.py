@@ -13,14 +13,17 @@ The sidecar protects integrity, not authenticity: whoever can write the cache di
 can also write a consistent sidecar, so keep the cache (``IDDP_BENCH_CACHE``, default
 ``~/.cache/iddp-bench/casadi``) private.
 
-Parallel sweep workers may race to build the same library: each builds in a private
-temporary directory and publishes the ``.so`` and then the sidecar, each with an atomic
-``os.replace``. Builds are reproducible (the compiler runs in the temporary directory on
-relative paths, so no temporary path is embedded), hence a racing publisher replaces a
-library by identical bytes.
+Parallel sweep workers may want the same library at once. The first takes the library's lock
+(`exclusive`, an advisory ``flock`` next to it) and builds; the others wait for it and load its
+build, so a sweep's workers do not all compile the same code. Without working locks (a file system
+that refuses ``flock``) each builds: it does so in a private temporary directory and publishes the
+``.so`` and then the sidecar, each with an atomic ``os.replace``. Builds are reproducible (the
+compiler runs in the temporary directory on relative paths, so no temporary path is embedded), hence
+a racing publisher replaces a library by identical bytes.
 """
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -31,6 +34,7 @@ import sys
 import sysconfig
 import tempfile
 import time
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 
@@ -165,17 +169,45 @@ def _build(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ..
     print(f"[codegen] built {name} ({inputs['flags']}) in {elapsed:.1f} s -> {lib.parent}", file=sys.stderr, flush=True)
 
 
+def lock_path(cache: Path, name: str) -> Path:
+    """The lock file of ``name`` in the cache directory ``cache`` (in its ``.locks`` subdirectory)."""
+    return Path(cache) / ".locks" / f"{name}.lock"
+
+
+@contextmanager
+def exclusive(lock: Path):
+    """Hold an advisory lock on the file ``lock`` (created if need be) for the ``with`` block: other processes
+    taking the same lock wait. Where the lock cannot be made (a read-only directory, a file system that
+    refuses ``flock``), the block runs unlocked."""
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        f = open(lock, "a")
+    except OSError:
+        yield
+        return
+    with f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX)
+        except OSError:
+            pass
+        yield  # closing the file releases the lock
+
+
 def _built(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ...] = ()) -> Path:
     """``lib``, verified against ``inputs``, built first unless a verified copy is cached."""
     why = verify(lib, inputs)
-    if why is not None and why != "no library":
-        print(f"[codegen] not loading {lib} ({why}): rebuilding it", file=sys.stderr)
-    # a second attempt covers a concurrent publisher caught between its .so and its sidecar
-    for _ in range(2):
-        if why is None:
-            return lib
-        _build(fns, lib, inputs, links)
+    if why is None:
+        return lib
+    with exclusive(lock_path(lib.parent, lib.stem)):  # a worker already building it: wait, then load its build
         why = verify(lib, inputs)
+        if why is not None and why != "no library":
+            print(f"[codegen] not loading {lib} ({why}): rebuilding it", file=sys.stderr)
+        # a second attempt covers a concurrent unlocked publisher caught between its .so and its sidecar
+        for _ in range(2):
+            if why is None:
+                return lib
+            _build(fns, lib, inputs, links)
+            why = verify(lib, inputs)
     raise RuntimeError(f"the library {lib} just built does not verify ({why})")
 
 

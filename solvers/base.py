@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from abc import ABC, abstractmethod
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Callable, ClassVar
 
@@ -127,13 +128,35 @@ class Solver(ABC):
     def solve_problem(self, spec, integrator, dt: float, callback=None) -> Result:
         """The harness's sequence: check, transcribe, prepare (untimed), run (timed), result."""
         self.check_integrator(integrator)
-        self.prepare(self.problem(spec, integrator, dt), callback)
+        problem = self.problem(spec, integrator, dt)
+        with first_prepare(self.name):
+            self.prepare(problem, callback)
         t0 = time.perf_counter()
         self.run()
         elapsed = time.perf_counter() - t0
         res = self.result()
         res.timings["solve"] = elapsed
         return res
+
+
+#: the solvers whose first `Solver.prepare` this process has made
+_PREPARED: set[str] = set()
+
+
+@contextmanager
+def first_prepare(solver: str):
+    """A process's first prepare of ``solver`` holds a lock that the other processes' first prepares wait for.
+    That prepare compiles the solver's numba loops, or loads them from numba's disk cache: two sweep workers
+    starting together on a fresh checkout would otherwise both compile them (about a minute each for IDDP's
+    filter loop); the second now loads the first one's. Later prepares take no lock."""
+    if solver in _PREPARED:
+        yield
+        return
+    from problems import codegen
+
+    with codegen.exclusive(codegen.lock_path(codegen.DEFAULT_CACHE, f"first-prepare-{solver}")):
+        yield
+    _PREPARED.add(solver)
 
 
 def options_from_dict(cls, d: dict | None, solver: str):

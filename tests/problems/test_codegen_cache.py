@@ -56,7 +56,8 @@ def test_valid_cache_is_loaded_without_rebuild(tmp_path, spy):
     lib = library(tmp_path, fn)
     side = json.loads(codegen.sidecar_path(lib).read_text())
     assert side["inputs"] == codegen.key_inputs(fn) and side["sha256"] == sha(lib)
-    assert not [p for p in tmp_path.iterdir() if p.suffix not in (".so", ".json")], "no temporary left behind"
+    left = [p for p in tmp_path.iterdir() if p.suffix not in (".so", ".json") and p.name != ".locks"]
+    assert not left, "no temporary left behind"
     assert np.array_equal(np.asarray(codegen.compiled(fn, tmp_path)(X)).ravel(), [3.0, 5.0])
     assert spy["builds"] == 1 and spy["loaded"] == [side["sha256"]] * 2
 
@@ -122,3 +123,28 @@ def test_key_names_compiler_platform_and_flags(monkeypatch):
                          ("system", "Darwin"), ("python_abi", "cpython-312-x86_64-linux-gnu"), ("casadi", "3.6.0")]:
         monkeypatch.setattr(codegen, "toolchain", lambda v=value, f=field: {**base, f: v})
         assert codegen.cache_key(fn) != key, field
+
+
+def test_a_second_process_waits_for_the_build_in_progress_and_loads_it(tmp_path):
+    """While a library's lock is held (here by the test, building it), another process that needs the library
+    waits instead of compiling it again, and then loads the build it waited for."""
+    import subprocess
+    import sys
+    import time
+
+    fn = tiny(4.0)
+    lib = library(tmp_path, fn)
+    child = ("import numpy as np; from problems import codegen; from tests.problems.test_codegen_cache import tiny, X; "
+             f"print(np.asarray(codegen.compiled(tiny(4.0), {str(tmp_path)!r})(X)).ravel().tolist())")
+    root = Path(__file__).resolve().parents[2]
+    with codegen.exclusive(codegen.lock_path(tmp_path, lib.stem)):
+        proc = subprocess.Popen([sys.executable, "-c", child], cwd=root, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)  # the child has imported CasADi and reached the lock by now
+        assert proc.poll() is None, "the other process did not wait for the lock"
+        assert not lib.exists()
+        codegen._build([fn], lib, codegen.key_inputs(fn))
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert out.strip() == "[5.0, 9.0]"
+    assert "[codegen] built" not in err, "the waiting process compiled the library again"

@@ -105,3 +105,30 @@ def test_the_phase_clock_is_the_callers():
     res = solver.solve_problem(spec, Euler(), 0.1)
     assert {"derivatives", "backward_pass", "line_search"} <= set(res.timings) <= set(solver.phase_clock.totals) | {"solve"}
     assert sum(v for k, v in res.timings.items() if k != "solve") <= res.timings["solve"]
+
+
+def test_only_a_processs_first_prepare_of_a_solver_takes_the_compile_lock(monkeypatch, tmp_path):
+    """`solvers.base.first_prepare`: the first prepare of each solver holds its lock (other workers' first prepares
+    wait for its numba compile), later ones do not wait."""
+    from problems import codegen
+    from solvers import base
+
+    taken = []
+    exclusive = codegen.exclusive
+
+    def recording(lock):
+        taken.append(lock.name)
+        return exclusive(tmp_path / lock.name)
+
+    monkeypatch.setattr(codegen, "exclusive", recording)
+    monkeypatch.setattr(base, "_PREPARED", set())
+    for name in ("ddp", "ddp", "iddp", "ddp"):
+        with base.first_prepare(name):
+            pass
+    assert taken == ["first-prepare-ddp.lock", "first-prepare-iddp.lock"]
+    with pytest.raises(RuntimeError):  # a failed first prepare is not counted: the next one takes the lock again
+        with base.first_prepare("csqp"):
+            raise RuntimeError("prepare failed")
+    with base.first_prepare("csqp"):
+        pass
+    assert taken[2:] == ["first-prepare-csqp.lock", "first-prepare-csqp.lock"]
