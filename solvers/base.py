@@ -18,6 +18,7 @@ ones, the task spec); none of them imports or inspects an integrator.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from abc import ABC, abstractmethod
 from contextlib import contextmanager
@@ -141,6 +142,8 @@ class Solver(ABC):
 
 #: the solvers whose first `Solver.prepare` this process has made
 _PREPARED: set[str] = set()
+#: a first prepare longer than this (seconds) says what took the time
+FIRST_PREPARE_NOTICE_S = 10.0
 
 
 @contextmanager
@@ -154,9 +157,15 @@ def first_prepare(solver: str):
         return
     from problems import codegen
 
+    t0 = time.perf_counter()
     with codegen.exclusive(codegen.lock_path(codegen.DEFAULT_CACHE, f"first-prepare-{solver}")):
         yield
     _PREPARED.add(solver)
+    elapsed = time.perf_counter() - t0
+    if elapsed > FIRST_PREPARE_NOTICE_S:  # a fresh checkout's first run compiles silently otherwise
+        print(f"[prepare] the first {solver} solve of this process took {elapsed:.0f} s to prepare: compiling its "
+              f"numba loops (cached in __pycache__ for later runs), C builds ([codegen] lines), or waiting for "
+              f"another process doing so", file=sys.stderr, flush=True)
 
 
 def options_from_dict(cls, d: dict | None, solver: str):

@@ -124,6 +124,7 @@ def test_two_concurrent_sweeps_share_records_and_codegen_cache(tmp_path):
         assert {r["config"]["seed"] for r in runs} == seeds and {r["key"] for r in runs} <= set(recs)
     # both sweeps built (or raced to build) the same libraries: each one verifies
     libs = sorted((tmp_path / "casadi").glob("*.so"))
-    assert libs and [p.name for p in (tmp_path / "casadi").iterdir() if p.suffix not in (".so", ".json")] == []
+    assert libs and [p.name for p in (tmp_path / "casadi").iterdir()
+                     if p.suffix not in (".so", ".json") and p.name != ".locks"] == []
     for lib in libs:
         assert codegen.verify(lib, json.loads(codegen.sidecar_path(lib).read_text())["inputs"]) is None
