@@ -148,7 +148,8 @@ FIRST_PREPARE_NOTICE_S = 10.0
 
 @contextmanager
 def first_prepare(solver: str):
-    """A process's first prepare of ``solver`` holds a lock that the other processes' first prepares wait for.
+    """A process's first prepare of ``solver`` holds a lock that the first prepares of the other processes
+    sharing its numba cache wait for.
     That prepare compiles the solver's numba loops, or loads them from numba's disk cache: two sweep workers
     starting together on a fresh checkout would otherwise both compile them (about a minute each for IDDP's
     filter loop); the second now loads the first one's. Later prepares take no lock."""
@@ -158,7 +159,7 @@ def first_prepare(solver: str):
     from problems import codegen
 
     t0 = time.perf_counter()
-    with codegen.exclusive(codegen.lock_path(codegen.DEFAULT_CACHE, f"first-prepare-{solver}")):
+    with codegen.exclusive(codegen.lock_path(codegen.DEFAULT_CACHE, f"first-prepare-{solver}-{_numba_cache_id()}")):
         yield
     _PREPARED.add(solver)
     elapsed = time.perf_counter() - t0
@@ -166,6 +167,18 @@ def first_prepare(solver: str):
         print(f"[prepare] the first {solver} solve of this process took {elapsed:.0f} s to prepare: compiling its "
               f"numba loops (cached in __pycache__ for later runs), C builds ([codegen] lines), or waiting for "
               f"another process doing so", file=sys.stderr, flush=True)
+
+
+def _numba_cache_id() -> str:
+    """Which numba cache this checkout's loops load (``NUMBA_CACHE_DIR``, else ``__pycache__`` next to the
+    sources): only processes sharing that cache wait for one another's first prepare; another checkout
+    compiles its own."""
+    import hashlib
+    import os
+    from pathlib import Path
+
+    where = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).resolve().parent)
+    return hashlib.sha256(where.encode()).hexdigest()[:12]
 
 
 def options_from_dict(cls, d: dict | None, solver: str):

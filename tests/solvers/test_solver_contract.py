@@ -125,10 +125,13 @@ def test_only_a_processs_first_prepare_of_a_solver_takes_the_compile_lock(monkey
     for name in ("ddp", "ddp", "iddp", "ddp"):
         with base.first_prepare(name):
             pass
-    assert taken == ["first-prepare-ddp.lock", "first-prepare-iddp.lock"]
+    where = base._numba_cache_id()
+    assert taken == [f"first-prepare-ddp-{where}.lock", f"first-prepare-iddp-{where}.lock"]
     with pytest.raises(RuntimeError):  # a failed first prepare is not counted: the next one takes the lock again
         with base.first_prepare("csqp"):
             raise RuntimeError("prepare failed")
     with base.first_prepare("csqp"):
         pass
-    assert taken[2:] == ["first-prepare-csqp.lock", "first-prepare-csqp.lock"]
+    assert taken[2:] == [f"first-prepare-csqp-{where}.lock"] * 2
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # another numba cache: another lock
+    assert base._numba_cache_id() != where
