@@ -18,11 +18,14 @@ ones, the task spec); none of them imports or inspects an integrator.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import os
 import sys
 import time
 from abc import ABC, abstractmethod
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, ClassVar
 
 import numpy as np
@@ -173,10 +176,6 @@ def _numba_cache_id() -> str:
     """Which numba cache this checkout's loops load (``NUMBA_CACHE_DIR``, else ``__pycache__`` next to the
     sources): only processes sharing that cache wait for one another's first prepare; another checkout
     compiles its own."""
-    import hashlib
-    import os
-    from pathlib import Path
-
     where = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).resolve().parent)
     return hashlib.sha256(where.encode()).hexdigest()[:12]
 

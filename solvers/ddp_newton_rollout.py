@@ -16,24 +16,24 @@ iterates with either rollout (solver.backend: numba or numpy).
 """
 from __future__ import annotations
 
-import ctypes
 import math
 
 import numpy as np
 from numba import njit
 
-from problems import codegen
 from problems.dynamics_solve import StageNewton
 from solvers import numpy_blas
-from solvers.iddp_loop import _call, function_address
+from solvers.iddp_loop import CFunctions, _call
 from solvers.ddp_model import Linearization
 
 
 def compiled_newton_rollout(stepper: StageNewton) -> "CompiledNewtonRollout":
-    """The stepper's `CompiledNewtonRollout` (built once per stepper: libraries, addresses, buffers)."""
-    if getattr(stepper, "_compiled_rollout", None) is None:
-        stepper._compiled_rollout = CompiledNewtonRollout(stepper, stepper.space, stepper.ocp.N)
-    return stepper._compiled_rollout
+    """The stepper's `CompiledNewtonRollout` (built once per OCP, tolerance and iteration cap, kept in
+    ``ocp.evaluators``: libraries, addresses, buffers)."""
+    key = ("compiled_newton_rollout", stepper.tol, stepper.max_iter)
+    if key not in stepper.ocp.evaluators:
+        stepper.ocp.evaluators[key] = CompiledNewtonRollout(stepper)
+    return stepper.ocp.evaluators[key]
 
 
 def unsupported(stepper: StageNewton) -> str | None:
@@ -49,25 +49,14 @@ def unsupported(stepper: StageNewton) -> str | None:
 class CompiledNewtonRollout:
     """`NewtonRollout`'s forward pass as one numba call (same signature, same trial points)."""
 
-    def __init__(self, stepper: StageNewton, space, N: int):
+    def __init__(self, stepper: StageNewton):
         why = unsupported(stepper)
         if why is not None:
             raise ValueError(f"the compiled Newton rollout cannot run: {why}")
-        ocp = stepper.ocp
-        self.N, self.space = N, space
-        fns = {"fj": stepper.function}
-        paths = {"fj": stepper.library}
-        for key, fn in (("integrate", space.integrate_fn), ("difference", space.difference_fn)):
-            paths[key] = codegen.compiled_path(fn, ocp.cache_dir)
-            fns[key] = codegen._load(fn.name(), paths[key])
-        self._libraries = {str(p): ctypes.CDLL(str(p)) for p in set(paths.values())}
-        self.fns = tuple(function_address(self._libraries[str(paths[k])], fns[k].name())
-                         for k in ("fj", "integrate", "difference"))
+        ocp, space, N = stepper.ocp, stepper.space, stepper.ocp.N
+        self._c = CFunctions(space, ocp.cache_dir, {"fj": stepper.function}, {"fj": stepper.library},
+                             ("fj", "integrate", "difference"))
         self.blas = numpy_blas.addresses()
-        self.argp = np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp)
-        self.resp = np.zeros(max(f.sz_res() for f in fns.values()), np.uintp)
-        self.iw = np.zeros(max(1, max(f.sz_iw() for f in fns.values())), np.int64)
-        self.w = np.zeros(max(1, max(f.sz_w() for f in fns.values())))
         nx, ndx, nu = space.nx, space.ndx, ocp.nu
         self.params = np.ascontiguousarray(ocp.stage_params, float)
         work, iwork = numpy_blas.gelsd_workspace(ndx, ndx)
@@ -86,7 +75,8 @@ class CompiledNewtonRollout:
         xs_try, us_try = np.empty_like(xs), np.empty_like(us)
         fs, fx, fu = self._empty if lin is None else (lin.fs, lin.fx, lin.fu)
         arrays = [np.ascontiguousarray(a, float) for a in (x0, xs, us, gaps, ak, K, fs, fx, fu)]
-        failed = rollout(*self.fns, *self.blas, self.argp, self.resp, self.iw, self.w, self.params, *arrays,
+        c = self._c
+        failed = rollout(*c.addresses, *self.blas, c.argp, c.resp, c.iw, c.w, self.params, *arrays,
                          lin is not None, xs_try, us_try, *self.lsq, *self.newton, *self.stage, self.reals,
                          self.ints)
         return (None, None, 1) if failed else (xs_try, us_try, 0)
@@ -112,12 +102,12 @@ def _binary(fn, argp, resp, iw, w, a, b, out):
 @njit(cache=True)
 def _max_abs(r):
     """``float(np.max(np.abs(r)))``: NaN when an entry is NaN, as NumPy's max."""
-    m = abs(r[0])
-    for i in range(1, r.shape[0]):
+    m = 0.0
+    for i in range(r.shape[0]):
         a = abs(r[i])
-        if a != a or m != m:
-            m = math.nan
-        elif a > m:
+        if math.isnan(a):
+            return math.nan
+        if a > m:
             m = a
     return m
 

@@ -69,6 +69,27 @@ def unsupported(ocp: OCP, opt, clock=None) -> str | None:
     return next((why for cond, why in checks if cond), None)
 
 
+class CFunctions:
+    """Compiled CasADi functions as the compiled loops call them: their addresses in ``order``, and one set of
+    pointer and work arrays that serves them all (they are called one after another). ``fns``/``paths``: the
+    functions and their shared libraries by key; the state space's ⊕ and ⊖ are added as ``integrate`` and
+    ``difference``. The libraries stay loaded as long as this object lives."""
+
+    def __init__(self, space, cache_dir, fns: dict, paths: dict, order: tuple[str, ...]):
+        fns, paths = dict(fns), dict(paths)
+        for key, fn in (("integrate", space.integrate_fn), ("difference", space.difference_fn)):
+            paths[key] = codegen.compiled_path(fn, cache_dir)
+            fns[key] = codegen._load(fn.name(), paths[key])
+        self._libraries = {str(p): ctypes.CDLL(str(p)) for p in set(paths.values())}
+        # the functions go to the loops as plain addresses: an integer argument costs numba's dispatcher nothing
+        # to type, a first-class function object about 25 µs per call
+        self.addresses = tuple(function_address(self._libraries[str(paths[k])], fns[k].name()) for k in order)
+        self.argp = np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp)
+        self.resp = np.zeros(max(f.sz_res() for f in fns.values()), np.uintp)
+        self.iw = np.zeros(max(1, max(f.sz_iw() for f in fns.values())), np.int64)
+        self.w = np.zeros(max(1, max(f.sz_w() for f in fns.values())))
+
+
 class CompiledLoop:
     """The C functions and every buffer of the compiled loop for one OCP and Hessian variant
     (built once, kept in ``ocp.evaluators``)."""
@@ -79,20 +100,9 @@ class CompiledLoop:
         stage_der, term_der = ocp.batched_derivatives.one_stage(exact_hessian)
         vals = ocp.batched_values
         fns = {"stage_der": stage_der, "term_der": term_der, "stage_val": vals.stage_fn, "term_val": vals.term_fn}
-        paths = {k: ocp.libraries[f.name()] for k, f in fns.items()}
-        for key, fn in (("integrate", sp.integrate_fn), ("difference", sp.difference_fn)):
-            paths[key] = codegen.compiled_path(fn, ocp.cache_dir)
-            fns[key] = codegen._load(fn.name(), paths[key])
-        self._libraries = {str(p): ctypes.CDLL(str(p)) for p in set(paths.values())}
-        # the functions go to the loops as plain addresses: an integer argument costs numba's dispatcher nothing
-        # to type, a first-class function object about 25 µs per call
-        self.fns = tuple(function_address(self._libraries[str(paths[k])], fns[k].name())
-                         for k in ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"))
-        # one set of pointer and work arrays serves every function (they are called one after another)
-        self.argp = np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp)
-        self.resp = np.zeros(max(f.sz_res() for f in fns.values()), np.uintp)
-        self.iw = np.zeros(max(1, max(f.sz_iw() for f in fns.values())), np.int64)
-        self.w = np.zeros(max(1, max(f.sz_w() for f in fns.values())))
+        self._c = c = CFunctions(sp, ocp.cache_dir, fns, {k: ocp.libraries[f.name()] for k, f in fns.items()},
+                                 ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"))
+        self.fns, self.argp, self.resp, self.iw, self.w = c.addresses, c.argp, c.resp, c.iw, c.w
         nz = 2 * ndx + nu
         e = np.empty
         self.problem = (np.ascontiguousarray(ocp.stage_params, float), np.ascontiguousarray(ocp.terminal_params, float),
