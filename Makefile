@@ -46,6 +46,7 @@ run: $(STAMP)
 
 ## make tables: run every experiment whose records are not cached (table1 — which also feeds
 ## Tables II and III —, figure1, figure2, figure5, peers, limits), then collect, tables, figures and paper/REPORT.md.
+## results/timing.md: where the time went, per experiment and method (core-seconds from the records' clocks).
 ## The single-run experiments of CONCURRENT run at the same time, each in one process (their output is
 ## printed when all have finished); the others one after the other, each on all cores.
 ## QUICK=1: the ~2-minute subset (+experiment=quick and figure1). ARGS='...' is passed to every sweep
@@ -80,7 +81,7 @@ tables: $(STAMP) gl
 	echo "== make tables: collect, tables, figures, report"; t0=$$(date +%s); \
 	$(PY) -m runners.reporting.collect && $(PY) -m runners.reporting.tables > /dev/null && $(PY) -m runners.reporting.figures \
 	  && { $(PY) -m runners.physics.motion_figures --paper || true; } \
-	  && $(PY) -m runners.reporting.report && cat paper/tables/table1.md; \
+	  && $(PY) -m runners.reporting.report && { $(PY) -m runners.reporting.timing || true; } && cat paper/tables/table1.md; \
 	status=$$?; \
 	echo "make tables: $$(( $$(date +%s) - start )) s ($${times#, }, collect/tables/figures/report $$(( $$(date +%s) - t0 )) s)"; \
 	exit $$status
