@@ -20,6 +20,14 @@ that refuses ``flock``) each builds: it does so in a private temporary directory
 ``.so`` and then the sidecar, each with an atomic ``os.replace``. Builds are reproducible (the
 compiler runs in the temporary directory on relative paths, so no temporary path is embedded), hence
 a racing publisher replaces a library by identical bytes.
+
+A function too large for gcc's ``-O1`` in bounded time (`LARGE_FUNCTION`, Solo's exact stage
+derivatives) is built at `LARGE_FLAGS` first, so a first run waits for that build only; a detached
+background process then builds its `DEFAULT_FLAGS` library (`start_background_build`), which later
+runs load instead. Both compile the same C without ``-ffast-math``, so they compute the same IEEE
+operations in the same order: the outputs, hence the iterates, are bit-equal (`tests/problems/
+test_codegen.py`); only the speed differs. ``IDDP_BENCH_BACKGROUND_BUILDS=0`` turns the background
+build off (``make test`` does, so that no compiler competes with the tests for the cores).
 """
 from __future__ import annotations
 
@@ -51,6 +59,10 @@ DEFAULT_FLAGS = "-O1"
 #: too (RK4's Gauss-Newton derivatives for DDP, 113 435 instructions), which runs faster there
 LARGE_FUNCTION = 200_000
 LARGE_FLAGS = "-O0"
+#: environment switch of the background `DEFAULT_FLAGS` build of a `LARGE_FUNCTION` ("1" on, "0" off)
+BACKGROUND_ENV = "IDDP_BENCH_BACKGROUND_BUILDS"
+#: the background builds this process started (`wait_background_builds` joins them)
+BACKGROUND_BUILDS: list[subprocess.Popen] = []
 COMPILER = "gcc"
 #: version of the sidecar layout (a change rebuilds every library)
 SIDECAR_FORMAT = 1
@@ -232,9 +244,87 @@ def flags_for(fn: ca.Function) -> str:
 
 def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: str | None = None) -> Path:
     """The verified shared library of ``fn`` (built unless cached); its symbol is ``fn.name()``.
-    ``flags``: the compiler flags, by default `flags_for` ``fn``."""
+    ``flags``: the compiler flags, by default `flags_for` ``fn``; for a function above `LARGE_FUNCTION`
+    that is its `DEFAULT_FLAGS` library when a background build made it, else its `LARGE_FLAGS` one
+    (built now if need be), and a background build of the former is started (module docstring)."""
+    cache = _cache(cache_dir)
+    if flags is None and flags_for(fn) == LARGE_FLAGS:
+        fast = key_inputs(fn, DEFAULT_FLAGS)
+        fast_lib = cache / f"{fn.name()}_{_key_of(fast)}.so"
+        if verify(fast_lib, fast) is None:
+            return fast_lib
+        inputs = {**fast, "flags": LARGE_FLAGS}
+        lib = _built([fn], cache / f"{fn.name()}_{_key_of(inputs)}.so", inputs)
+        if background_builds():
+            start_background_build(fn, fast_lib, fast)
+        return lib
     inputs = key_inputs(fn, flags_for(fn) if flags is None else flags)
-    return _built([fn], _cache(cache_dir) / f"{fn.name()}_{_key_of(inputs)}.so", inputs)
+    return _built([fn], cache / f"{fn.name()}_{_key_of(inputs)}.so", inputs)
+
+
+def background_builds() -> bool:
+    """Whether a `LARGE_FUNCTION`'s `DEFAULT_FLAGS` library is built in the background (`BACKGROUND_ENV`)."""
+    value = os.environ.get(BACKGROUND_ENV, "1")
+    if value not in ("0", "1"):
+        raise ValueError(f"the environment variable {BACKGROUND_ENV} must be 0 or 1, got {value!r}")
+    return value == "1"
+
+
+def _lock_is_held(lock: Path) -> bool:
+    """Whether another process holds ``lock`` now (a build of that library is under way)."""
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        with open(lock, "a") as f:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    return False
+
+
+def start_background_build(fn: ca.Function, lib: Path, inputs: dict) -> subprocess.Popen | None:
+    """Build ``lib`` (``fn`` with ``inputs``, verified and published as `_built` does) in a detached process
+    at low priority, unless a build of it is under way; None when none was started. The process outlives
+    this one: a sweep worker that exits does not cancel it, and the next run to load ``fn`` finds the
+    library or, while the build still runs, uses the other one."""
+    if _lock_is_held(lock_path(lib.parent, lib.stem)):
+        return None
+    fd, job = tempfile.mkstemp(dir=lib.parent, prefix=f".{lib.stem}.", suffix=".job")
+    os.close(fd)
+    fn.save(job)
+    Path(job + ".json").write_text(json.dumps({"lib": str(lib), "inputs": inputs}))
+    log = lock_path(lib.parent, lib.stem).with_suffix(".log")
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "problems.codegen", job], stdout=out, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True,
+                                cwd=str(Path(__file__).resolve().parent.parent), preexec_fn=lambda: os.nice(10))
+    BACKGROUND_BUILDS.append(proc)
+    print(f"[codegen] building {fn.name()} ({inputs['flags']}) in the background (pid {proc.pid}, log {log}); "
+          f"later runs load it: same outputs, faster", file=sys.stderr, flush=True)
+    return proc
+
+
+def wait_background_builds() -> None:
+    """Wait for the background builds this process started; raise if one failed."""
+    while BACKGROUND_BUILDS:
+        proc = BACKGROUND_BUILDS.pop(0)
+        if proc.wait() != 0:
+            raise RuntimeError(f"the background build (pid {proc.pid}, {' '.join(map(str, proc.args))}) failed "
+                               f"with exit code {proc.returncode}")
+
+
+def _background_main(job: str) -> int:
+    """The background process: load the saved function, build and publish its library, clean up."""
+    try:
+        spec = json.loads(Path(job + ".json").read_text())
+        fn = ca.Function.load(job)
+        _built([fn], Path(spec["lib"]), spec["inputs"])
+    finally:
+        for f in (job, job + ".json"):
+            if os.path.exists(f):
+                os.unlink(f)
+    return 0
 
 
 def compiled(fn: ca.Function, cache_dir: str | Path | None = None, flags: str | None = None) -> ca.Function:
@@ -259,3 +349,7 @@ def compiled_library(name: str, make, identity: str, links: dict[str, Path] | No
     if verify(lib, inputs) is None:
         return lib
     return _built(make(), lib, inputs, tuple(str(v) for v in links.values()))
+
+
+if __name__ == "__main__":  # the background build (`start_background_build`)
+    sys.exit(_background_main(sys.argv[1]))

@@ -330,16 +330,21 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
         lines.append(f"slope {lab}: {slope:.3f} (all N), {loglog_slope(pts, 100):.3f} (N >= 100): {verdict}")
     if solo:
         lines += ["", "## Solo tasks (IDDP, constrained variational integrator)", "",
-                  "Compiled (the default: C at `-O0` above 200 000 instructions, `problems/codegen.py`) and in "
-                  "CasADi's virtual machine (`compile: false`). Build: the first run's code generation and "
-                  "compilation (0 when this machine's cache had the libraries), not part of the solve time.", "",
-                  "| task | dt | path | build [s] | status | iterations | time per iteration [ms] | time to solution [s] |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "Compiled (the default: C at `-O1`; a function above 200 000 instructions is built at `-O0` "
+                  "first and at `-O1` by a background process, whose library later runs load: same outputs, "
+                  "`problems/codegen.py`) and in CasADi's virtual machine (`compile: false`). Build: the first "
+                  "run's code generation and compilation (0 when this machine's cache had the libraries); "
+                  "background: the wait for the `-O1` build that run started, before the timed run. Neither is "
+                  "part of the solve time.", "",
+                  "| task | dt | path | build [s] | background build [s] | status | iterations "
+                  "| time per iteration [ms] | time to solution [s] |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for s in solo:
             path = "compiled" if s.get("compiled", False) else "VM"
             build = f"{s['build_s']:.1f}" if "build_s" in s else "—"
-            lines.append(f"| {s['problem']} | {s['dt']} | {path} | {build} | {s['status']} | {s['iterations']} | "
-                         f"{ms(s['per_iter_s'])} | {s['solve_s']:.3f} |")
+            background = f"{s['background_build_s']:.1f}" if "background_build_s" in s else "—"
+            lines.append(f"| {s['problem']} | {s['dt']} | {path} | {build} | {background} | {s['status']} | "
+                         f"{s['iterations']} | {ms(s['per_iter_s'])} | {s['solve_s']:.3f} |")
     lines += ["", "## Performance profile", "",
               f"Fraction of the {prof['n_instances']} instances (every solver run on them) solved — success: "
               "converged *and* hard constraints met to the task tolerance — within τ × the best time "
@@ -431,6 +436,8 @@ def solo_rows(s: dict, log) -> list[dict]:
     (its build, `problems.codegen.COMPILE_LOG`, 0 when the libraries were cached) and then a timed one."""
     from problems import codegen
 
+    from problems import ocp as ocp_module
+
     spec, integrator = problem(s["problem"]), plugin("integrator", s["integrator"])
     out = []
     for compiled in (True, False):
@@ -438,10 +445,18 @@ def solo_rows(s: dict, log) -> list[dict]:
         built = sum(codegen.COMPILE_LOG.values())
         measure(iddp, spec, integrator, s["dt"])  # builds (or loads) the libraries: untimed by `measure`
         build_s = sum(codegen.COMPILE_LOG.values()) - built
+        background_s = 0.0
+        if codegen.BACKGROUND_BUILDS:  # a large function's -O1 library (same outputs): wait, then load it
+            t0 = time.perf_counter()
+            codegen.wait_background_builds()
+            background_s = time.perf_counter() - t0
+            ocp_module._ONE_STAGE.clear()  # this process's derivative functions: derive and load them again
+            measure(iddp, spec, integrator, s["dt"])
         m = measure(iddp, spec, integrator, s["dt"])
-        out.append({**s, **m, "compiled": compiled, "build_s": build_s})
+        out.append({**s, **m, "compiled": compiled, "build_s": build_s, "background_build_s": background_s})
         log(f"solo {s['problem']} ({'compiled' if compiled else 'VM'}): {m['status']} in {m['iterations']} "
-            f"iterations, {m['per_iter_s'] * 1e3:.1f} ms per iteration, build {build_s:.1f} s")
+            f"iterations, {m['per_iter_s'] * 1e3:.1f} ms per iteration, build {build_s:.1f} s"
+            + (f", then {background_s:.1f} s waiting for the background -O1 build" if background_s else ""))
     return out
 
 

@@ -1,9 +1,15 @@
 """Shared fixtures: robots are loaded lazily (never at import) and once per session."""
+import os
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from problems.robot import Robot
+
+# no background compiler runs (problems/codegen.py: the -O1 build of a large function) competes with the tests
+# for the cores; the tests that exercise it set the variable themselves
+os.environ.setdefault("IDDP_BENCH_BACKGROUND_BUILDS", "0")
 
 
 @pytest.fixture(scope="session")

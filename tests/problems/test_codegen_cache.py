@@ -148,3 +148,50 @@ def test_a_second_process_waits_for_the_build_in_progress_and_loads_it(tmp_path)
     assert proc.returncode == 0, err
     assert out.strip() == "[5.0, 9.0]"
     assert "[codegen] built" not in err, "the waiting process compiled the library again"
+
+
+def nonlinear() -> ca.Function:
+    """Trigonometric, exponential and rational terms with many shared subexpressions: enough for the optimizer
+    to reorder, combine and keep values in registers, if it were allowed to change the arithmetic."""
+    x = ca.SX.sym("x", 6)
+    y = x
+    for k in range(12):
+        y = ca.tanh(ca.sin(y * (1.0 + 0.1 * k)) + ca.exp(-y * y) / (1.0 + ca.cos(ca.sum1(y)) ** 2)
+                    + 0.3 * ca.vertcat(y[1:], y[0]) * y)  # bounded: every output stays finite
+    return ca.Function("g", [x], [y, ca.hessian(ca.sumsqr(y), x)[0]])
+
+
+def test_a_large_function_is_built_at_large_flags_then_its_fast_library_in_the_background(tmp_path, monkeypatch):
+    """Above LARGE_FUNCTION: the first call builds the LARGE_FLAGS library and starts the DEFAULT_FLAGS build in a
+    detached process; once it has published, the next call returns that library. Both compute bit-equal outputs
+    (the same IEEE operations in the same order; no -ffast-math), so switching changes no iterate."""
+    fn = nonlinear()
+    monkeypatch.setattr(codegen, "LARGE_FUNCTION", fn.n_instructions() - 1)
+    monkeypatch.setenv(codegen.BACKGROUND_ENV, "1")
+    first = codegen.compiled_path(fn, tmp_path)
+    assert json.loads(codegen.sidecar_path(first).read_text())["inputs"]["flags"] == codegen.LARGE_FLAGS
+    assert len(codegen.BACKGROUND_BUILDS) == 1
+    codegen.wait_background_builds()
+    second = codegen.compiled_path(fn, tmp_path)
+    assert second != first and not codegen.BACKGROUND_BUILDS  # loaded, nothing more to build
+    assert json.loads(codegen.sidecar_path(second).read_text())["inputs"]["flags"] == codegen.DEFAULT_FLAGS
+    assert not list(tmp_path.glob(".*.job*"))  # the background process removed its job files
+    rng = np.random.default_rng(3)
+    slow, fast = codegen._load("g", first), codegen._load("g", second)
+    for _ in range(20):
+        x = rng.uniform(-2.0, 2.0, 6)
+        for a, b in zip(slow(x), fast(x)):
+            assert np.isfinite(np.asarray(a)).all() and np.array_equal(np.asarray(a), np.asarray(b))
+    assert np.array_equal(np.asarray(fast(x)[0]), np.asarray(fn(x)[0]))  # and the virtual machine's
+
+
+def test_background_builds_can_be_turned_off_and_the_switch_is_checked(tmp_path, monkeypatch):
+    fn = tiny(3.0)
+    monkeypatch.setattr(codegen, "LARGE_FUNCTION", 0)
+    monkeypatch.setenv(codegen.BACKGROUND_ENV, "0")
+    lib = codegen.compiled_path(fn, tmp_path)
+    assert json.loads(codegen.sidecar_path(lib).read_text())["inputs"]["flags"] == codegen.LARGE_FLAGS
+    assert not codegen.BACKGROUND_BUILDS and not list(tmp_path.glob(".*.job*"))
+    monkeypatch.setenv(codegen.BACKGROUND_ENV, "yes")
+    with pytest.raises(ValueError, match="IDDP_BENCH_BACKGROUND_BUILDS must be 0 or 1, got 'yes'"):
+        codegen.compiled_path(fn, tmp_path)
