@@ -26,8 +26,8 @@ derivatives) is built at `LARGE_FLAGS` first, so a first run waits for that buil
 background process then builds its `DEFAULT_FLAGS` library (`start_background_build`), which later
 runs load instead. Both compile the same C without ``-ffast-math``, so they compute the same IEEE
 operations in the same order: the outputs, hence the iterates, are bit-equal (`tests/problems/
-test_codegen.py`); only the speed differs. ``IDDP_BENCH_BACKGROUND_BUILDS=0`` turns the background
-build off (``make test`` does, so that no compiler competes with the tests for the cores).
+test_codegen_cache.py`); only the speed differs. ``IDDP_BENCH_BACKGROUND_BUILDS=0`` turns the background
+build off (the tests do, `tests/conftest.py`, so that no compiler competes with them for the cores).
 """
 from __future__ import annotations
 
@@ -288,6 +288,7 @@ def start_background_build(fn: ca.Function, lib: Path, inputs: dict) -> subproce
     at low priority, unless a build of it is under way; None when none was started. The process outlives
     this one: a sweep worker that exits does not cancel it, and the next run to load ``fn`` finds the
     library or, while the build still runs, uses the other one."""
+    BACKGROUND_BUILDS[:] = [p for p in BACKGROUND_BUILDS if p.poll() is None or p.returncode != 0]  # reap the done
     if _lock_is_held(lock_path(lib.parent, lib.stem)):
         return None
     fd, job = tempfile.mkstemp(dir=lib.parent, prefix=f".{lib.stem}.", suffix=".job")
