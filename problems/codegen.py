@@ -98,6 +98,11 @@ def _key_of(inputs: dict) -> str:
     return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()[:24]
 
 
+def _library(cache: Path, inputs: dict) -> Path:
+    """The cache's path of the library built from ``inputs``: ``<name>_<key>.so``."""
+    return cache / f"{inputs['name']}_{_key_of(inputs)}.so"
+
+
 def cache_key(fn: ca.Function, flags: str = DEFAULT_FLAGS) -> str:
     """Stable identifier of a compiled library: graph, CasADi, compiler, platform and flags."""
     return _key_of(key_inputs(fn, flags))
@@ -250,16 +255,15 @@ def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: s
     cache = _cache(cache_dir)
     if flags is None and flags_for(fn) == LARGE_FLAGS:
         fast = key_inputs(fn, DEFAULT_FLAGS)
-        fast_lib = cache / f"{fn.name()}_{_key_of(fast)}.so"
-        if verify(fast_lib, fast) is None:
-            return fast_lib
+        if verify(_library(cache, fast), fast) is None:
+            return _library(cache, fast)
         inputs = {**fast, "flags": LARGE_FLAGS}
-        lib = _built([fn], cache / f"{fn.name()}_{_key_of(inputs)}.so", inputs)
+        lib = _built([fn], _library(cache, inputs), inputs)
         if background_builds():
-            start_background_build(fn, fast_lib, fast)
+            start_background_build(fn, _library(cache, fast), fast)
         return lib
     inputs = key_inputs(fn, flags_for(fn) if flags is None else flags)
-    return _built([fn], cache / f"{fn.name()}_{_key_of(inputs)}.so", inputs)
+    return _built([fn], _library(cache, inputs), inputs)
 
 
 def background_builds() -> bool:
@@ -346,7 +350,7 @@ def compiled_library(name: str, make, identity: str, links: dict[str, Path] | No
     links = {k: Path(v).resolve() for k, v in sorted((links or {}).items())}
     inputs = {"format": SIDECAR_FORMAT, "name": name, **toolchain(), "flags": flags, "graph_sha256": identity,
               "links": {k: [str(v), _sha256(v)] for k, v in links.items()}}
-    lib = _cache(cache_dir) / f"{name}_{_key_of(inputs)}.so"
+    lib = _library(_cache(cache_dir), inputs)
     if verify(lib, inputs) is None:
         return lib
     return _built(make(), lib, inputs, tuple(str(v) for v in links.values()))

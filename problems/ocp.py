@@ -214,6 +214,12 @@ def stage_derivatives(stage_outs: list[np.ndarray], terminal: np.ndarray, dims: 
 _ONE_STAGE: dict[tuple, tuple] = {}
 
 
+def forget_one_stage_functions() -> None:
+    """Empty `_ONE_STAGE`: the next OCP of each structure derives its one-stage functions again and loads the
+    library `problems.codegen.compiled_path` then names (`make bench`, after a background `-O1` build)."""
+    _ONE_STAGE.clear()
+
+
 class BatchedDerivatives:
     """First and second derivatives of all stages in tangent coordinates: one mapped call."""
 

@@ -435,8 +435,7 @@ def solo_rows(s: dict, log) -> list[dict]:
     """IDDP on one Solo task, compiled (the default) and in CasADi's virtual machine: each path's first run
     (its build, `problems.codegen.COMPILE_LOG`, 0 when the libraries were cached) and then a timed one."""
     from problems import codegen
-
-    from problems import ocp as ocp_module
+    from problems.ocp import forget_one_stage_functions
 
     spec, integrator = problem(s["problem"]), plugin("integrator", s["integrator"])
     out = []
@@ -450,7 +449,7 @@ def solo_rows(s: dict, log) -> list[dict]:
             t0 = time.perf_counter()
             codegen.wait_background_builds()
             background_s = time.perf_counter() - t0
-            ocp_module._ONE_STAGE.clear()  # this process's derivative functions: derive and load them again
+            forget_one_stage_functions()  # this process's derivative functions: derive and load them again
             measure(iddp, spec, integrator, s["dt"])
         m = measure(iddp, spec, integrator, s["dt"])
         out.append({**s, **m, "compiled": compiled, "build_s": build_s, "background_build_s": background_s})

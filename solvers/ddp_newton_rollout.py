@@ -75,8 +75,7 @@ class CompiledNewtonRollout:
         xs_try, us_try = np.empty_like(xs), np.empty_like(us)
         fs, fx, fu = self._empty if lin is None else (lin.fs, lin.fx, lin.fu)
         arrays = [np.ascontiguousarray(a, float) for a in (x0, xs, us, gaps, ak, K, fs, fx, fu)]
-        c = self._c
-        failed = rollout(*c.addresses, *self.blas, c.argp, c.resp, c.iw, c.w, self.params, *arrays,
+        failed = rollout(*self._c.addresses, *self.blas, *self._c.buffers, self.params, *arrays,
                          lin is not None, xs_try, us_try, *self.lsq, *self.newton, *self.stage, self.reals,
                          self.ints)
         return (None, None, 1) if failed else (xs_try, us_try, 0)

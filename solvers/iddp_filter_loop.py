@@ -48,7 +48,7 @@ def run(loop, xs, us, opt):
     b = buffers(loop, opt.max_iter)
     flags += [opt.filter_theta_norm == "l2", opt.soc_max, opt.filter_fallback, opt.filter_restoration,
               opt.filter_restoration_hessian == "exact", opt.filter_max_resets, opt.filter_reset_trigger]
-    out = solve_loop(*loop.fns, loop.argp, loop.resp, loop.iw, loop.w, loop.problem, iterate, loop.derivs, loop.gains,
+    out = solve_loop(*loop.c.addresses, *loop.c.buffers, loop.problem, iterate, loop.derivs, loop.gains,
                      loop.step, loop.trial, b.soc_gains, b.soc_step, b.resto, b.tdx0, b.entries, reals,
                      filter_constants(opt), np.array(flags, np.int64), trace, restoration)
     return loop.outputs(out, iterate, trace, restoration)

@@ -84,10 +84,11 @@ class CFunctions:
         # the functions go to the loops as plain addresses: an integer argument costs numba's dispatcher nothing
         # to type, a first-class function object about 25 µs per call
         self.addresses = tuple(function_address(self._libraries[str(paths[k])], fns[k].name()) for k in order)
-        self.argp = np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp)
-        self.resp = np.zeros(max(f.sz_res() for f in fns.values()), np.uintp)
-        self.iw = np.zeros(max(1, max(f.sz_iw() for f in fns.values())), np.int64)
-        self.w = np.zeros(max(1, max(f.sz_w() for f in fns.values())))
+        #: the pointer and work arrays, in the loops' argument order: argp, resp, iw, w
+        self.buffers = (np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp),
+                        np.zeros(max(f.sz_res() for f in fns.values()), np.uintp),
+                        np.zeros(max(1, max(f.sz_iw() for f in fns.values())), np.int64),
+                        np.zeros(max(1, max(f.sz_w() for f in fns.values()))))
 
 
 class CompiledLoop:
@@ -100,9 +101,8 @@ class CompiledLoop:
         stage_der, term_der = ocp.batched_derivatives.one_stage(exact_hessian)
         vals = ocp.batched_values
         fns = {"stage_der": stage_der, "term_der": term_der, "stage_val": vals.stage_fn, "term_val": vals.term_fn}
-        self._c = c = CFunctions(sp, ocp.cache_dir, fns, {k: ocp.libraries[f.name()] for k, f in fns.items()},
-                                 ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"))
-        self.fns, self.argp, self.resp, self.iw, self.w = c.addresses, c.argp, c.resp, c.iw, c.w
+        self.c = CFunctions(sp, ocp.cache_dir, fns, {k: ocp.libraries[f.name()] for k, f in fns.items()},
+                            ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"))
         nz = 2 * ndx + nu
         e = np.empty
         self.problem = (np.ascontiguousarray(ocp.stage_params, float), np.ascontiguousarray(ocp.terminal_params, float),
@@ -149,7 +149,7 @@ class CompiledLoop:
         """Solve from ``(xs, us)`` with zero multipliers (Armijo on the merit; the filter's loop is
         `solvers/iddp_filter_loop.py:run`): `outputs`."""
         iterate, trace, restoration, reals, flags = self.inputs(xs, us, opt)
-        out = solve_loop(*self.fns, self.argp, self.resp, self.iw, self.w, *self.problem, *iterate, *self.derivs,
+        out = solve_loop(*self.c.addresses, *self.c.buffers, *self.problem, *iterate, *self.derivs,
                          *self.gains, *self.step, *self.trial, reals, np.array(flags, np.int64), trace)
         return self.outputs(out, iterate, trace, restoration)
 

@@ -62,11 +62,11 @@ class ExperimentTime:
 
 
 def method_label(rec: dict) -> str:
-    """``solver · integrator`` and, when the run name carries one, ``[protocol=…]``."""
+    """``solver · integrator`` and the run name's overrides, ``[protocol=…,…]`` (`records.name_overrides`)."""
     c = rec["config"]
-    name = rec.get("run_name", "")
-    protocol = name[name.index("[protocol="):name.index("]", name.index("[protocol=")) + 1] if "[protocol=" in name else ""
-    return f"{c['solver']} · {c['integrator']}" + (f" {protocol}" if protocol else "")
+    overrides = records.name_overrides(rec.get("run_name", ""))
+    return f"{c['solver']} · {c['integrator']}" + (f" [{','.join(f'{k}={v}' for k, v in overrides.items())}]"
+                                                    if overrides else "")
 
 
 def experiment_time(manifest: Path, records_dir: Path = RECORDS) -> ExperimentTime:
