@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from integrators.base import Integrator
+from problems.least_squares import min_norm_lstsq
 
 
 def _tangent_gradient(expr_of_q, q: ca.SX, nv: int, integrate) -> ca.SX:
@@ -143,7 +144,8 @@ class ConstrainedVariationalIntegrator(VariationalIntegrator):
         """Least-squares contact forces ``λ`` of the standing equilibrium at ``spec.q0``:
         at rest the DEL reduces to ``dt (−g(q) + B u + Dφᵀ λ) = 0``; ``u`` defaults to the
         initial-guess torques ``robot.gravity_compensation(q0)`` (`problems.spec.initial_guess`),
-        so ``λ`` minimises the dynamics residual of the initial guess."""
+        so ``λ`` minimises the dynamics residual of the initial guess (the minimum-norm minimiser: Solo-8's
+        planar legs make ``Dφᵀ`` rank-deficient, and the internal forces between feet are then zero)."""
         import pinocchio as pin
 
         q0 = np.asarray(spec.q0, float)
@@ -151,7 +153,9 @@ class ConstrainedVariationalIntegrator(VariationalIntegrator):
             u = robot.gravity_compensation(q0)
         g = pin.computeGeneralizedGravity(robot.model, robot.data, q0)
         J = np.asarray(self.constraint_jacobian(robot, spec)(q0))
-        return np.linalg.lstsq(J.T, g - robot.B @ u, rcond=None)[0]
+        # in a fixed order (problems/least_squares.py): LAPACK's lstsq rounds by the CPU's kernels, and λ0 is
+        # problem data (the state x̄0 and the multiplier guess)
+        return min_norm_lstsq(J.T, g - robot.actuation(u))
 
     def initial_state(self, robot, spec) -> np.ndarray:
         """``(q0, v0, λ0)`` with ``λ0`` the static least-squares contact force. ``λ0`` does not

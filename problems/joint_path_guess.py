@@ -50,7 +50,7 @@ def tracking_rollout(robot: Robot, ocp, q_ref: np.ndarray, v_ref: np.ndarray, a_
     for t in range(N):
         q, v = xs[t, :nq], xs[t, nq:nq + nv]
         a = a_ref[t] + kp * (q_ref[t] - q) + kd * (v_ref[t] - v)
-        us[t] = np.linalg.lstsq(robot.B, pin.rnea(robot.model, robot.data, q, v, a), rcond=None)[0]
+        us[t] = robot.actuated_part(pin.rnea(robot.model, robot.data, q, v, a))
         xs[t + 1], converged, _, res = newton.step(t, xs[t], us[t])
         if not converged:  # the guess keeps a gap there: every solver accepts it, but it is not silent
             warnings.warn(f"initial guess: the dynamics rows of stage {t} were not solved (‖F‖∞ = {res:.1e}); "

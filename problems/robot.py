@@ -81,10 +81,20 @@ class Robot:
         return float(pin.computeKineticEnergy(self.model, self.data, q, v)
                      + pin.computePotentialEnergy(self.model, self.data, q))
 
+    def actuated_part(self, tau: np.ndarray) -> np.ndarray:
+        """The least-squares ``u`` with ``B u ≈ τ``: ``B`` selects the actuated joints (``BᵀB = I``), so
+        ``u = Bᵀτ``, the actuated entries of ``τ``, exactly (no LAPACK call, whose rounding depends on the CPU)."""
+        return np.asarray(tau, float)[self.actuated].copy()
+
+    def actuation(self, u: np.ndarray) -> np.ndarray:
+        """``B u``: ``u`` placed at the actuated joints, zero elsewhere (exact, no BLAS call)."""
+        tau = np.zeros(self.nv)
+        tau[self.actuated] = u
+        return tau
+
     def gravity_compensation(self, q: np.ndarray) -> np.ndarray:
-        """Least-squares ``u`` with ``B u ≈ g(q)`` (exact for fully actuated arms)."""
-        g = pin.computeGeneralizedGravity(self.model, self.data, q)
-        return np.linalg.lstsq(self.B, g, rcond=None)[0]
+        """Least-squares ``u`` with ``B u ≈ g(q)`` (exact for fully actuated arms): `actuated_part` of ``g(q)``."""
+        return self.actuated_part(pin.computeGeneralizedGravity(self.model, self.data, q))
 
     def neutral(self) -> np.ndarray:
         return pin.neutral(self.model)

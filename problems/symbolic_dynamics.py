@@ -301,7 +301,10 @@ class _RigidInertia:
     def from_pinocchio(I: pinocchio.Inertia) -> "_RigidInertia":
         c = np.asarray(I.lever, dtype=float)
         m = float(I.mass)
-        Io = np.asarray(I.inertia, dtype=float) + m * (c @ c * np.eye(3) - np.outer(c, c))
+        # |c|² summed in this order, not by `c @ c`: NumPy's dot calls OpenBLAS, whose kernels round this sum
+        # differently from one CPU to another (the double pendulum's under SkylakeX), hence other SX constants
+        cc = float(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+        Io = np.asarray(I.inertia, dtype=float) + m * (cc * np.eye(3) - np.outer(c, c))
         return _RigidInertia(ca.SX(m), _const(m * c), _const(Io))
 
     def mul(self, v: ca.SX) -> ca.SX:

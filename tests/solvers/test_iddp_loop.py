@@ -145,8 +145,8 @@ def test_filter_loop_gives_the_python_loops_solve(acrobot_compiled, integrator, 
     ocp = ocps[integrator]
     events = _FilterEvents(monkeypatch)
     python, compiled, seen = _both(ocp, *initial_guess(spec, ocp), **_default_options(max_iter=400, **changes))
-    # how a variant ends is not the point: under other BLAS kernels (OPENBLAS_CORETYPE=Prescott, CI's) the first
-    # steps round otherwise and the l1 variant without restoration stops at rho_max; that both loops end alike is
+    # how a variant ends is not the point (the l1 variant without restoration stops at rho_max), that both loops
+    # end alike is
     assert python.iterations >= 15
     _assert_same(python, compiled, ocp)
     assert seen == compiled.trace[:-1]
