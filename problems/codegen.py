@@ -266,6 +266,21 @@ def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: s
     return _built([fn], _library(cache, inputs), inputs)
 
 
+def faster_library(fn: ca.Function, cache_dir: str | Path | None = None) -> tuple[Path, dict] | None:
+    """For a function above `LARGE_FUNCTION`: where its `DEFAULT_FLAGS` library is (or will be, once a background
+    build publishes it) and what it is built from, for `published`; None for a smaller function."""
+    if flags_for(fn) != LARGE_FLAGS:
+        return None
+    fast = key_inputs(fn, DEFAULT_FLAGS)
+    return _library(_cache(cache_dir), fast), fast
+
+
+def published(target: tuple[Path, dict]) -> Path | None:
+    """The library of a `faster_library` target once it is there and verified, else None."""
+    lib, inputs = target
+    return lib if verify(lib, inputs) is None else None
+
+
 def background_builds() -> bool:
     """Whether a `LARGE_FUNCTION`'s `DEFAULT_FLAGS` library is built in the background (`BACKGROUND_ENV`)."""
     value = os.environ.get(BACKGROUND_ENV, "1")

@@ -17,6 +17,7 @@ so Jacobians and Hessians are on the state manifold.
 from __future__ import annotations
 
 import hashlib
+import sys
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -210,7 +211,8 @@ def stage_derivatives(stage_outs: list[np.ndarray], terminal: np.ndarray, dims: 
 
 #: the one-stage derivative functions (compiled when the OCP is) of every OCP structure this process has
 #: built, by `OCP.structure_key`: a sweep worker derives, hashes and loads each structure once, not once
-#: per run (deriving and serializing the UR5's exact Hessian costs ~0.1-0.2 s a run)
+#: per run (deriving and serializing the UR5's exact Hessian costs ~0.1-0.2 s a run); each entry is
+#: ``(stage, term, patterns, libraries, pending)``, ``pending`` the `-O1` libraries still awaited (`_load_published`)
 _ONE_STAGE: dict[tuple, tuple] = {}
 
 
@@ -218,6 +220,24 @@ def forget_one_stage_functions() -> None:
     """Empty `_ONE_STAGE`: the next OCP of each structure derives its one-stage functions again and loads the
     library `problems.codegen.compiled_path` then names (`make bench`, after a background `-O1` build)."""
     _ONE_STAGE.clear()
+
+
+def _load_published(key: tuple) -> None:
+    """Swap a `_ONE_STAGE` entry's `-O0` library for its `-O1` one once a background build has published it, so
+    that a long-lived process (a sweep worker) does not keep the slower library for all its runs. Both libraries
+    compile the same C without fast-math: bit-equal outputs, the same iterates."""
+    stage, term, patterns, libraries, pending = _ONE_STAGE[key]
+    for name, target in list(pending.items()):
+        lib = codegen.published(target)
+        if lib is None:
+            continue
+        fn = codegen._load(name, lib)
+        stage, term = (fn if f.name() == name else f for f in (stage, term))
+        libraries = {**libraries, name: lib}
+        pending = {k: t for k, t in pending.items() if k != name}
+        print(f"[codegen] {name}: loaded the {codegen.DEFAULT_FLAGS} library (built in the background) -> {lib}",
+              file=sys.stderr, flush=True)
+    _ONE_STAGE[key] = (stage, term, patterns, libraries, pending)
 
 
 class BatchedDerivatives:
@@ -280,11 +300,16 @@ class BatchedDerivatives:
             ocp = self.ocp
             key = (bool(exact), ocp.compile, ocp.cache_dir, ocp.structure_key)
             if key not in _ONE_STAGE:
-                stage, term = self.symbolic(exact)
-                stage, term = ocp.maybe_compiled(stage), ocp.maybe_compiled(term)
+                symbolic = self.symbolic(exact)
+                stage, term = (ocp.maybe_compiled(f) for f in symbolic)
                 libraries = {f.name(): ocp.libraries[f.name()] for f in (stage, term) if f.name() in ocp.libraries}
-                _ONE_STAGE[key] = (stage, term, self.patterns[exact], libraries)
-            stage, term, self.patterns[exact], libraries = _ONE_STAGE[key]
+                # a large function's -O1 library, while this process holds its -O0 one (`codegen.compiled_path`)
+                targets = {f.name(): codegen.faster_library(f, ocp.cache_dir) for f in symbolic} if ocp.compile else {}
+                pending = {k: t for k, t in targets.items() if t is not None and libraries.get(k) != t[0]}
+                _ONE_STAGE[key] = (stage, term, self.patterns[exact], libraries, pending)
+            else:
+                _load_published(key)
+            stage, term, self.patterns[exact], libraries, _ = _ONE_STAGE[key]
             ocp.libraries.update(libraries)
             self._compiled[exact] = (stage, term)
         return self._compiled[exact]
