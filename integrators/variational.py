@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from integrators.base import Integrator
-from problems.least_squares import min_norm_lstsq
+from problems.fixed_order import min_norm_lstsq
 
 
 def _tangent_gradient(expr_of_q, q: ca.SX, nv: int, integrate) -> ca.SX:
@@ -153,7 +153,7 @@ class ConstrainedVariationalIntegrator(VariationalIntegrator):
             u = robot.gravity_compensation(q0)
         g = pin.computeGeneralizedGravity(robot.model, robot.data, q0)
         J = np.asarray(self.constraint_jacobian(robot, spec)(q0))
-        # in a fixed order (problems/least_squares.py): LAPACK's lstsq rounds by the CPU's kernels, and λ0 is
+        # in a fixed order (problems/fixed_order.py): LAPACK's lstsq rounds by the CPU's kernels, and λ0 is
         # problem data (the state x̄0 and the multiplier guess)
         return min_norm_lstsq(J.T, g - robot.actuation(u))
 

@@ -32,6 +32,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from problems import fixed_order
 from problems.spec import transcribe
 
 def _absmax(a: np.ndarray) -> float:
@@ -82,7 +83,9 @@ def work_energy_defects(robot, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
         return np.full(len(us), math.nan)
     qs, vs = xs[:, :nq], xs[:, nq:nq + nv]
     energies = np.array([robot.mechanical_energy(q, v) for q, v in zip(qs, vs)])
-    work = np.array([float((robot.B @ us[k]) @ pin.difference(robot.model, qs[k], qs[k + 1]))
+    # B u and the work in a fixed order (problems/fixed_order.py): BLAS's dot rounds by the CPU's kernels
+    B = robot.B
+    work = np.array([fixed_order.dot(fixed_order.matvec(B, us[k]), pin.difference(robot.model, qs[k], qs[k + 1]))
                      for k in range(len(us))])
     return np.diff(energies)[:len(us)] - work
 
@@ -114,7 +117,8 @@ def variational_energy_defects(robot, xs: np.ndarray, us: np.ndarray, dt: float)
         return 0.5 * (robot.mechanical_energy(qa, v) + robot.mechanical_energy(qb, v))
 
     E = np.array([energy(qs[j], qs[j + 1]) for j in range(len(us) + 1)])  # E[j] = E_{j−½}
-    work = np.array([float((robot.B @ us[k]) @ pin.difference(model, qs[k], qs[k + 2])) / 2
+    B = robot.B
+    work = np.array([fixed_order.dot(fixed_order.matvec(B, us[k]), pin.difference(model, qs[k], qs[k + 2])) / 2
                      for k in range(len(us))])
     return np.diff(E) - work
 

@@ -43,6 +43,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from problems import fixed_order
+
 
 def select_offscreen_gl() -> str:
     """Pick MuJoCo's offscreen OpenGL backend before ``mujoco`` is first imported (it reads
@@ -138,13 +140,13 @@ class MjRobot:
         out = np.zeros(self.model.nq)
         if self.free_flyer:
             out[:3] = q[:3]
-            quat = q[3:7] / np.linalg.norm(q[3:7])
+            quat = q[3:7] / fixed_order.norm(q[3:7])  # fixed order: BLAS's ddot rounds by the CPU's kernels
             out[3:7] = quat[[3, 0, 1, 2]]
         out[self.mj_q] = q[self.pin_q]
         return out
 
     def qvel(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return self.velocity_map(q) @ np.asarray(v, float)
+        return fixed_order.matvec(self.velocity_map(q), v)
 
     def set_state(self, data, q: np.ndarray, v: np.ndarray | None = None) -> None:
         data.qpos[:] = self.qpos(q)
@@ -156,11 +158,11 @@ class MjRobot:
         q, v = np.zeros(self.robot.nq), np.zeros(self.robot.nv)
         if self.free_flyer:
             q[:3] = qpos[:3]
-            w, x, y, z = qpos[3:7] / np.linalg.norm(qpos[3:7])
+            w, x, y, z = qpos[3:7] / fixed_order.norm(qpos[3:7])
             q[3:7] = (x, y, z, w)
         q[self.pin_q] = qpos[self.mj_q]
         S = self.velocity_map(q)
-        v[:] = S.T @ qvel  # S orthogonal; the joint part is a permutation
+        v[:] = fixed_order.matvec(S.T, qvel)  # S orthogonal; the joint part is a permutation
         return q, v
 
     def pinocchio_dynamics_in_mujoco_coordinates(self, q, v) -> tuple[np.ndarray, np.ndarray]:

@@ -55,6 +55,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from problems import fixed_order
 from problems.terms import FramePosition, residual_function
 from runners.physics.mujoco_model import MjRobot, model_for_spec
 
@@ -156,7 +157,7 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
         u_fb = np.zeros(nu)
         if feedback:
             dx = np.concatenate([pin.difference(robot.model, qbar[k], qs[k]), vs[k] - vbar[k]])
-            u_fb = K[k] @ dx
+            u_fb = fixed_order.matvec(K[k], dx)  # fixed order: BLAS's dgemv rounds by the CPU's kernels
         held = -1  # the feedforward index the applied control was computed for (it changes at most per interval)
         work_k = 0.0
         for s in range(n_sub):
@@ -179,9 +180,9 @@ def simulate(spec, xs, us, dt: float, K=None, sim_dt: float = 0.001, feedback: b
                 qvel_before = qvel.copy()
             step(m, d)  # forward(state) → integrate; d.qfrc_constraint belongs to the pre-step state
             n_steps += 1
-            work_k += float(tau @ (qpos[act_q] - qpos_before))
+            work_k += fixed_order.dot(tau, qpos[act_q] - qpos_before)
             if feet:
-                contact_work[k] += float(d.qfrc_constraint @ qvel_before) * sim_dt
+                contact_work[k] += fixed_order.dot(d.qfrc_constraint, qvel_before) * sim_dt
                 pos = d.geom_xpos[feet]
                 foot_slip = max(foot_slip, float(np.max(np.linalg.norm(pos[:, :2] - foot0[:, :2], axis=1))))
                 foot_lift = max(foot_lift, float(np.max(pos[:, 2] - foot0[:, 2])))
@@ -240,9 +241,9 @@ def _metrics(spec, mj, dt, qbar, vbar, qs, vs, energies, work, contact_work, u_a
         dq = pin.difference(model, qbar[k], qs[k])
         joint_err[k] = float(np.max(np.abs(dq[j0:]))) if dq.size > j0 else 0.0
         if mj.free_flyer:
-            base_err[k] = float(np.linalg.norm(qs[k][:3] - qbar[k][:3]))
+            base_err[k] = fixed_order.norm(qs[k][:3] - qbar[k][:3])
             Ra, Rb = mj.base_rotation(qbar[k]), mj.base_rotation(qs[k])
-            base_rot[k] = float(np.linalg.norm(pin.log3(Ra.T @ Rb)))
+            base_rot[k] = fixed_order.norm(pin.log3(fixed_order.matmul(Ra.T, Rb)))
     complete = bool(done.all())
 
     def mx(a):
@@ -277,7 +278,7 @@ def _metrics(spec, mj, dt, qbar, vbar, qs, vs, energies, work, contact_work, u_a
                 lo, up = term.bounds(r.size)
                 r = r - np.clip(r, lo, up)
             errs.append(float(np.max(np.abs(r))) if r.size else 0.0)
-            dists.append(float(np.linalg.norm(r)))
+            dists.append(fixed_order.norm(r))
         errors[term.name] = _nanmax(errs)
         if isinstance(term, FramePosition):
             waypoints[term.name] = _nanmax(dists)

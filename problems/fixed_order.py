@@ -1,10 +1,11 @@
-"""Least squares in a fixed order of floating-point operations.
+"""Dot products and least squares in a fixed order of floating-point operations.
 
 NumPy's ``lstsq``, ``@`` and ``dot`` call OpenBLAS/LAPACK, whose kernels (chosen at run time for the CPU, or by
 ``OPENBLAS_CORETYPE``) sum in different orders: the same problem data then differ in their last bits from one
 CPU to another, and so do a solve's iterates (measured: Solo's static contact forces under the Prescott and
-Haswell kernels). Problem data that feed a transcription or an initial guess are computed here instead, with
-plain float arithmetic whose order is the code's.
+Haswell kernels). Problem data that feed a transcription or an initial guess, and the harness's metrics, are
+computed here instead: sums correctly rounded (`math.fsum`) or in the code's order, products elementwise (IEEE,
+the same on every CPU).
 """
 from __future__ import annotations
 
@@ -13,6 +14,27 @@ import math
 import numpy as np
 
 _EPS = float(np.finfo(float).eps)
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``⟨a, b⟩``: the correctly rounded sum of the rounded products (NumPy's ``a @ b`` is BLAS's ``ddot``)."""
+    return math.fsum(np.multiply(np.asarray(a, float).ravel(), np.asarray(b, float).ravel()))
+
+
+def matvec(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A x`` by rows of `dot` (NumPy's ``A @ x`` is BLAS's ``dgemv``)."""
+    return np.array([math.fsum(row) for row in np.multiply(np.asarray(A, float), np.asarray(x, float))])
+
+
+def matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A B`` by entries of `dot` (NumPy's ``A @ B`` is BLAS's ``dgemm``); for small matrices."""
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    return np.array([[math.fsum(A[i] * B[:, j]) for j in range(B.shape[1])] for i in range(A.shape[0])])
+
+
+def norm(x: np.ndarray) -> float:
+    """``‖x‖₂`` as ``√⟨x, x⟩`` (NumPy's ``norm`` of a vector is ``√(x @ x)``, BLAS's ``ddot``)."""
+    return math.sqrt(dot(x, x))
 
 
 def _householder(M: list[list[float]], k: int, rows: int) -> tuple[list[float], float]:

@@ -1,15 +1,17 @@
-"""`problems.least_squares.min_norm_lstsq` and the problem data it and the other fixed-order computations feed:
-the same minimiser as LAPACK (to the bound of the analysis), and problem data independent of the BLAS kernels."""
+"""`problems.fixed_order`: correctly rounded dot products, LAPACK's minimum-norm least-squares minimiser (to the
+bound of the analysis), and problem data and metrics independent of the BLAS kernels."""
 import json
 import os
 import subprocess
 import sys
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from problems.least_squares import min_norm_lstsq
+from problems import fixed_order
+from problems.fixed_order import min_norm_lstsq
 
 EPS = np.finfo(float).eps
 ROOT = Path(__file__).resolve().parents[2]
@@ -41,6 +43,23 @@ def test_min_norm_lstsq_is_lapacks_minimiser(m, n, r):
         assert np.linalg.norm(null @ x) <= 10 * max(m, n) * cond * EPS * np.linalg.norm(x)
 
 
+def test_dot_products_are_the_rounded_exact_sum_of_the_rounded_products():
+    """`dot`, `matvec`, `matmul`, `norm`: one rounding of the exact sum of the (IEEE-rounded) products, checked in
+    rational arithmetic on vectors whose entries span 30 orders of magnitude (cancellation included)."""
+    rng = np.random.default_rng(7)
+    for n in (1, 3, 6, 12, 41):
+        a, b = rng.standard_normal(n) * 10.0 ** rng.integers(-15, 15, n), rng.standard_normal(n)
+        exact = sum(Fraction(float(x * y)) for x, y in zip(a, b))
+        assert fixed_order.dot(a, b) == float(exact)
+        A, B = rng.standard_normal((4, n)), rng.standard_normal((n, 3))
+        mv, mm = fixed_order.matvec(A, b), fixed_order.matmul(A, B)
+        for i in range(4):
+            assert mv[i] == float(sum(Fraction(float(x * y)) for x, y in zip(A[i], b)))
+            for j in range(3):
+                assert mm[i, j] == float(sum(Fraction(float(x * y)) for x, y in zip(A[i], B[:, j])))
+        assert fixed_order.norm(b) == np.sqrt(float(sum(Fraction(float(x * x)) for x in b)))
+
+
 def test_min_norm_lstsq_of_zero_is_zero():
     assert np.array_equal(min_norm_lstsq(np.zeros((4, 3)), np.ones(4)), np.zeros(3))
 
@@ -58,6 +77,11 @@ out["solo8 x0 (static contact forces)"] = ConstrainedVariationalIntegrator().ini
 out["solo8 gravity compensation"] = spec.robot.gravity_compensation(np.asarray(spec.q0, float)).tobytes().hex()
 pendulum = Robot("double_pendulum")
 out["double pendulum inertias"] = [str(_RigidInertia.from_pinocchio(I).Io) for I in pendulum.model.inertias]
+from runners.metrics import work_energy_defects
+rng = np.random.default_rng(0)
+ur5 = Robot("ur5")
+xs, us = rng.standard_normal((201, 12)), rng.standard_normal((200, 6))  # 200 stages: some dot rounds otherwise
+out["ur5 work-energy defects"] = work_energy_defects(ur5, xs, us).tobytes().hex()
 print(json.dumps(out))
 """
 
@@ -70,12 +94,13 @@ def _cpu_flags() -> set[str]:
     return set(next((line.split(":", 1)[1].split() for line in text.splitlines() if line.startswith("flags")), []))
 
 
-def test_problem_data_do_not_depend_on_the_blas_kernels():
-    """The Solo static contact forces (x̄₀, the multiplier guess), the guess torques and the double pendulum's
-    inertias (SX constants) computed under OpenBLAS's Prescott kernels and under every other kernel family this
-    CPU runs: equal bit for bit (before: LAPACK's lstsq and NumPy's dot rounded by kernel)."""
+def test_problem_data_and_metrics_do_not_depend_on_the_blas_kernels():
+    """The Solo static contact forces (x̄₀, the multiplier guess), the guess torques, the double pendulum's
+    inertias (SX constants) and the work–energy defects of a UR5 trajectory (the energy and power residuals),
+    under OpenBLAS's Prescott kernels and under every other kernel family this CPU runs: equal bit for bit
+    (before: LAPACK's lstsq and NumPy's dot rounded by kernel)."""
     flags = _cpu_flags()
-    kernels = ["Prescott"] + [k for k, need in (("Haswell", {"avx2", "fma"}), ("SkylakeX", {"avx512f", "avx512dq"}))
+    kernels = ["Prescott"] + [k for k, need in (("Haswell", {"avx2", "fma"}), ("Zen", {"avx2", "fma"}), ("SkylakeX", {"avx512f", "avx512dq"}))
                               if need <= flags]
     if len(kernels) < 2:
         pytest.skip("this CPU runs only OpenBLAS's Prescott kernels")
