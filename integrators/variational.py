@@ -39,7 +39,7 @@ import casadi as ca
 import numpy as np
 
 from integrators.base import Integrator
-from problems.fixed_order import min_norm_lstsq
+from problems import fixed_order
 
 
 def _tangent_gradient(expr_of_q, q: ca.SX, nv: int, integrate) -> ca.SX:
@@ -155,7 +155,7 @@ class ConstrainedVariationalIntegrator(VariationalIntegrator):
         J = np.asarray(self.constraint_jacobian(robot, spec)(q0))
         # in a fixed order (problems/fixed_order.py): LAPACK's lstsq rounds by the CPU's kernels, and λ0 is
         # problem data (the state x̄0 and the multiplier guess)
-        return min_norm_lstsq(J.T, g - robot.actuation(u))
+        return fixed_order.min_norm_lstsq(J.T, g - fixed_order.matvec(robot.B, u))
 
     def initial_state(self, robot, spec) -> np.ndarray:
         """``(q0, v0, λ0)`` with ``λ0`` the static least-squares contact force. ``λ0`` does not

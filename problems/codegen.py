@@ -259,6 +259,7 @@ def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: s
             return _library(cache, fast)
         inputs = {**fast, "flags": LARGE_FLAGS}
         lib = _built([fn], _library(cache, inputs), inputs)
+        _AWAITED[lib] = (_library(cache, fast), fast)
         if background_builds():
             start_background_build(fn, _library(cache, fast), fast)
         return lib
@@ -266,19 +267,23 @@ def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: s
     return _built([fn], _library(cache, inputs), inputs)
 
 
-def faster_library(fn: ca.Function, cache_dir: str | Path | None = None) -> tuple[Path, dict] | None:
-    """For a function above `LARGE_FUNCTION`: where its `DEFAULT_FLAGS` library is (or will be, once a background
-    build publishes it) and what it is built from, for `published`; None for a smaller function."""
-    if flags_for(fn) != LARGE_FLAGS:
+#: the `LARGE_FLAGS` libraries `compiled_path` returned in this process, with where their `DEFAULT_FLAGS` library
+#: is (or will be, once a background build publishes it) and what it is built from
+_AWAITED: dict[Path, tuple[Path, dict]] = {}
+
+
+def faster_library(lib: Path) -> Path | None:
+    """The verified `DEFAULT_FLAGS` library of a function whose `LARGE_FLAGS` library ``lib`` `compiled_path`
+    returned, once it is there; None for any other library, or while its build is not published."""
+    target = _AWAITED.get(Path(lib))
+    if target is None or verify(*target) is not None:
         return None
-    fast = key_inputs(fn, DEFAULT_FLAGS)
-    return _library(_cache(cache_dir), fast), fast
+    return target[0]
 
 
-def published(target: tuple[Path, dict]) -> Path | None:
-    """The library of a `faster_library` target once it is there and verified, else None."""
-    lib, inputs = target
-    return lib if verify(lib, inputs) is None else None
+def awaits_faster(lib: Path) -> bool:
+    """Whether ``lib`` is a `LARGE_FLAGS` library `compiled_path` returned (a faster one may be published)."""
+    return Path(lib) in _AWAITED
 
 
 def background_builds() -> bool:

@@ -212,7 +212,8 @@ def stage_derivatives(stage_outs: list[np.ndarray], terminal: np.ndarray, dims: 
 #: the one-stage derivative functions (compiled when the OCP is) of every OCP structure this process has
 #: built, by `OCP.structure_key`: a sweep worker derives, hashes and loads each structure once, not once
 #: per run (deriving and serializing the UR5's exact Hessian costs ~0.1-0.2 s a run); each entry is
-#: ``(stage, term, patterns, libraries, pending)``, ``pending`` the `-O1` libraries still awaited (`_load_published`)
+#: ``(stage, term, patterns, libraries, pending)``, ``pending`` the functions whose `-O1` library is still awaited
+#: (`_load_published`)
 _ONE_STAGE: dict[tuple, tuple] = {}
 
 
@@ -227,14 +228,14 @@ def _load_published(key: tuple) -> None:
     that a long-lived process (a sweep worker) does not keep the slower library for all its runs. Both libraries
     compile the same C without fast-math: bit-equal outputs, the same iterates."""
     stage, term, patterns, libraries, pending = _ONE_STAGE[key]
-    for name, target in list(pending.items()):
-        lib = codegen.published(target)
+    for name in pending:
+        lib = codegen.faster_library(libraries[name])
         if lib is None:
             continue
         fn = codegen._load(name, lib)
         stage, term = (fn if f.name() == name else f for f in (stage, term))
         libraries = {**libraries, name: lib}
-        pending = {k: t for k, t in pending.items() if k != name}
+        pending = tuple(k for k in pending if k != name)
         print(f"[codegen] {name}: loaded the {codegen.DEFAULT_FLAGS} library (built in the background) -> {lib}",
               file=sys.stderr, flush=True)
     _ONE_STAGE[key] = (stage, term, patterns, libraries, pending)
@@ -300,12 +301,10 @@ class BatchedDerivatives:
             ocp = self.ocp
             key = (bool(exact), ocp.compile, ocp.cache_dir, ocp.structure_key)
             if key not in _ONE_STAGE:
-                symbolic = self.symbolic(exact)
-                stage, term = (ocp.maybe_compiled(f) for f in symbolic)
+                stage, term = (ocp.maybe_compiled(f) for f in self.symbolic(exact))
                 libraries = {f.name(): ocp.libraries[f.name()] for f in (stage, term) if f.name() in ocp.libraries}
-                # a large function's -O1 library, while this process holds its -O0 one (`codegen.compiled_path`)
-                targets = {f.name(): codegen.faster_library(f, ocp.cache_dir) for f in symbolic} if ocp.compile else {}
-                pending = {k: t for k, t in targets.items() if t is not None and libraries.get(k) != t[0]}
+                # the large functions this process holds at -O0 while their -O1 library is awaited
+                pending = tuple(k for k, lib in libraries.items() if codegen.awaits_faster(lib))
                 _ONE_STAGE[key] = (stage, term, self.patterns[exact], libraries, pending)
             else:
                 _load_published(key)

@@ -86,12 +86,6 @@ class Robot:
         ``u = Bᵀτ``, the actuated entries of ``τ``, exactly (no LAPACK call, whose rounding depends on the CPU)."""
         return np.asarray(tau, float)[self.actuated].copy()
 
-    def actuation(self, u: np.ndarray) -> np.ndarray:
-        """``B u``: ``u`` placed at the actuated joints, zero elsewhere (exact, no BLAS call)."""
-        tau = np.zeros(self.nv)
-        tau[self.actuated] = u
-        return tau
-
     def gravity_compensation(self, q: np.ndarray) -> np.ndarray:
         """Least-squares ``u`` with ``B u ≈ g(q)`` (exact for fully actuated arms): `actuated_part` of ``g(q)``."""
         return self.actuated_part(pin.computeGeneralizedGravity(self.model, self.data, q))
