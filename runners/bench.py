@@ -334,17 +334,20 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
                   "first and at `-O1` by a background process, whose library later runs load: same outputs, "
                   "`problems/codegen.py`) and in CasADi's virtual machine (`compile: false`). Build: the first "
                   "run's code generation and compilation (0 when this machine's cache had the libraries); "
-                  "background: the wait for the `-O1` build that run started, before the timed run. Neither is "
-                  "part of the solve time.", "",
+                  "background: the wait for the `-O1` build that run started, before the timed runs. Neither is "
+                  "part of the solve time. Threads: the compiled loop's stage derivatives on that many threads "
+                  "(`solver.threads`; the same iterates); the time per iteration is the median of the timed runs "
+                  "(their spread in the last column).", "",
                   "| task | dt | path | build [s] | background build [s] | status | iterations "
-                  "| time per iteration [ms] | time to solution [s] |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "| time per iteration [ms] | time to solution [s] | timed runs [ms per iteration] |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for s in solo:
-            path = "compiled" if s.get("compiled", False) else "VM"
+            path = solo_path(s)
             build = f"{s['build_s']:.1f}" if "build_s" in s else "—"
             background = f"{s['background_build_s']:.1f}" if "background_build_s" in s else "—"
             lines.append(f"| {s['problem']} | {s['dt']} | {path} | {build} | {background} | {s['status']} | "
-                         f"{s['iterations']} | {ms(s['per_iter_s'])} | {s['solve_s']:.3f} |")
+                         f"{s['iterations']} | {ms(s['per_iter_s'])} | {s['solve_s']:.3f} | "
+                         + (", ".join(ms(t) for t in s["per_iter_runs_s"]) if "per_iter_runs_s" in s else "—") + " |")
     lines += ["", "## Performance profile", "",
               f"Fraction of the {prof['n_instances']} instances (every solver run on them) solved — success: "
               "converged *and* hard constraints met to the task tolerance — within τ × the best time "
@@ -362,8 +365,9 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
         for n in sorted(n for (la, n) in ratio_at if la == lab and isinstance(n, int)):
             lines.append(f"per-iteration ratio {name} / Crocoddyl-FDDP-Euler at N={n}: {ratio_at[(lab, n)]:.3f}")
             lines.append("")
-    for s in solo or []:  # the default (compiled) path under the plain key; the VM path named
-        suffix = "" if s.get("compiled", False) else " (CasADi VM)"
+    for s in solo or []:  # the default (compiled, one thread) under the plain key; the others named
+        path = solo_path(s)
+        suffix = "" if path == "compiled" else (" (CasADi VM)" if path == "VM" else f" ({path.split(', ')[1]})")
         lines.append(f"{s['problem']} ms per iteration{suffix}: {s['per_iter_s'] * 1e3:.3f}")
         lines.append("")
     lines += ["Figures: " + ", ".join(f"`{fig_dir}/{f}`" for f in files), ""]
@@ -432,17 +436,22 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def solo_rows(s: dict, log) -> list[dict]:
-    """IDDP on one Solo task, compiled (the default) and in CasADi's virtual machine: each path's first run
-    (its build, `problems.codegen.COMPILE_LOG`, 0 when the libraries were cached) and then a timed one."""
+    """IDDP on one Solo task, compiled (the default) on each of ``s["threads"]`` thread counts (`solver.threads`;
+    default ``[1]``) and in CasADi's virtual machine: each path's first run (its build, `problems.codegen.COMPILE_LOG`,
+    0 when the libraries were cached), then ``s["repeats"]`` timed runs (default 1; the thread counts interleaved,
+    so the machine's drift does not favour one), reported by their median time per iteration."""
     from problems import codegen
     from problems.ocp import forget_one_stage_functions
 
     spec, integrator = problem(s["problem"]), plugin("integrator", s["integrator"])
+    threads, repeats = list(s.get("threads", [1])), int(s.get("repeats", 1))
+    if not threads or any(not isinstance(n, int) or n < 1 for n in threads) or repeats < 1:
+        raise SystemExit(f"bench.solo: threads must be a list of positive integers and repeats >= 1, got {s}")
     out = []
-    for compiled in (True, False):
-        iddp = plugin("solver", "iddp", {"compile": compiled})
+    for compiled, counts in ((True, threads), (False, [1])):
+        solvers = {n: plugin("solver", "iddp", {"compile": compiled, "threads": n}) for n in counts}
         built = sum(codegen.COMPILE_LOG.values())
-        measure(iddp, spec, integrator, s["dt"])  # builds (or loads) the libraries: untimed by `measure`
+        measure(solvers[counts[0]], spec, integrator, s["dt"])  # builds (or loads) the libraries: untimed
         build_s = sum(codegen.COMPILE_LOG.values()) - built
         background_s = 0.0
         if codegen.BACKGROUND_BUILDS:  # a large function's -O1 library (same outputs): wait, then load it
@@ -450,13 +459,31 @@ def solo_rows(s: dict, log) -> list[dict]:
             codegen.wait_background_builds()
             background_s = time.perf_counter() - t0
             forget_one_stage_functions()  # this process's derivative functions: derive and load them again
-            measure(iddp, spec, integrator, s["dt"])
-        m = measure(iddp, spec, integrator, s["dt"])
-        out.append({**s, **m, "compiled": compiled, "build_s": build_s, "background_build_s": background_s})
-        log(f"solo {s['problem']} ({'compiled' if compiled else 'VM'}): {m['status']} in {m['iterations']} "
-            f"iterations, {m['per_iter_s'] * 1e3:.1f} ms per iteration, build {build_s:.1f} s"
-            + (f", then {background_s:.1f} s waiting for the background -O1 build" if background_s else ""))
+            measure(solvers[counts[0]], spec, integrator, s["dt"])
+        for n in counts[1:]:
+            measure(solvers[n], spec, integrator, s["dt"])  # a warm-up of each further count
+        runs = {n: [] for n in counts}
+        for _ in range(repeats):
+            for n in counts:
+                runs[n].append(measure(solvers[n], spec, integrator, s["dt"]))
+        for n in counts:
+            m = sorted(runs[n], key=lambda r: r["per_iter_s"])[(repeats - 1) // 2]  # the median (lower, when even)
+            row = {k: v for k, v in s.items() if k not in ("threads", "repeats")}
+            out.append({**row, **m, "compiled": compiled, "threads": n, "repeats": repeats, "build_s": build_s,
+                        "background_build_s": background_s,
+                        "per_iter_runs_s": [r["per_iter_s"] for r in runs[n]]})
+            log(f"solo {s['problem']} ({solo_path(out[-1])}): {m['status']} in {m['iterations']} iterations, "
+                f"{m['per_iter_s'] * 1e3:.1f} ms per iteration (median of {repeats}), build {build_s:.1f} s"
+                + (f", then {background_s:.1f} s waiting for the background -O1 build" if background_s else ""))
     return out
+
+
+def solo_path(row: dict) -> str:
+    """How a Solo row ran: ``compiled`` (one thread), ``compiled, 2 threads`` or ``VM``."""
+    if not row.get("compiled", False):
+        return "VM"
+    n = int(row.get("threads", 1))
+    return "compiled" if n == 1 else f"compiled, {n} threads"
 
 
 def write_report(cfg: dict, rows: list[dict], scal: dict, solo: list[dict], elapsed: float, args,

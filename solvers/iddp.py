@@ -68,6 +68,7 @@ class IDDPOptions(SolverOptions):
     alpha_min: float = 1e-6  #: smallest step tried before the line search is declared failed
     exact_hessian: bool = True  #: λ·F'' terms in Q (eq. 9); False = Gauss–Newton
     backend: str = "numba"  #: "numba": compiled kernels and fused OCP evaluations; "numpy": the straightforward reference
+    threads: int = 1  #: threads of the compiled loop's stage derivatives (eq. 9), each a contiguous block of stages: the same outputs bit for bit on any count; 1 in sweeps, whose jobs already share the cores. The Python loop evaluates them on one thread
     loop: str = "compiled"  #: "compiled": the whole solve in one numba call when the options allow it (solvers/iddp_loop.py; same iterates); "python": always the Python loop
     hessian_multipliers: str = "current"  #: λ in λ·F'': "current" (eq. 9) or "estimate" (λᵏ + μc)
     rollout: str = "linear"  #: "linear" (eq. 13, the paper's) or "nonlinear" (F = 0 solved by Newton along the feedback policy)
@@ -124,6 +125,7 @@ class IDDPOptions(SolverOptions):
         if self.filter_restoration and self.line_search != "filter":
             raise ValueError("solver.filter_restoration=true needs solver.line_search=filter (the restoration phase "
                              "ends at a point the filter accepts)")
+        check.integer("solver.threads", self.threads, ge=1)
         if self.loop not in ("compiled", "python"):
             raise ValueError(f"solver.loop must be 'compiled' or 'python', got {self.loop!r}")
         if self.backend not in _BACKENDS:

@@ -48,8 +48,8 @@ def run(loop, xs, us, opt):
     b = buffers(loop, opt.max_iter)
     flags += [opt.filter_theta_norm == "l2", opt.soc_max, opt.filter_fallback, opt.filter_restoration,
               opt.filter_restoration_hessian == "exact", opt.filter_max_resets, opt.filter_reset_trigger]
-    out = solve_loop(*loop.c.addresses, *loop.c.buffers, loop.problem, iterate, loop.derivs, loop.gains,
-                     loop.step, loop.trial, b.soc_gains, b.soc_step, b.resto, b.tdx0, b.entries, reals,
+    out = solve_loop(*loop.c.addresses, *loop.c.buffers, loop.c.pool(opt.threads), loop.problem, iterate,
+                     loop.derivs, loop.gains, loop.step, loop.trial, b.soc_gains, b.soc_step, b.resto, b.tdx0, b.entries, reals,
                      filter_constants(opt), np.array(flags, np.int64), trace, restoration)
     return loop.outputs(out, iterate, trace, restoration)
 
@@ -210,8 +210,8 @@ def _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs
 
 
 @njit(cache=True)
-def _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, gains, step, trial,
-                      tdx0, resto, zeta, fc, exact, ls_beta, alpha_min):
+def _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, pool, problem, xs, us, dx0, derivs, gains, step,
+                      trial, tdx0, resto, zeta, fc, exact, ls_beta, alpha_min):
     """`FeasibilityRestoration.step` from the iterate whose derivatives ``derivs`` holds: ``(ok, α, ζ)``, α = −1
     when no ζ ≤ zeta_max gives a decrease of ½‖c‖² (the accepted point is in ``trial`` and ``tdx0``)."""
     argp, resp, iw, w = bufs
@@ -225,13 +225,13 @@ def _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, problem, xs, 
     cm[:, :] = c
     cTm[:] = cT
     if exact:  # Σᵢ cᵢ∇²cᵢ = H(λ = c) − H(λ = 0): derivatives at λ = 0 and λ = c, in the iterate's buffers
-        if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, zl, zT, costs, lx, lu, c, Cx, Cu, Cy, H,
-                            blob):
+        if not _derivatives(f_sd, f_td, argp, resp, iw, w, pool, P, pT, xs, us, zl, zT, costs, lx, lu, c, Cx, Cu, Cy,
+                            H, blob):
             return False, -1.0, zeta
         Hr[:, :, :] = H
         hxxr[:, :] = hxx
-        if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, cm, cTm, costs, lx, lu, c, Cx, Cu, Cy, H,
-                            blob):
+        if not _derivatives(f_sd, f_td, argp, resp, iw, w, pool, P, pT, xs, us, cm, cTm, costs, lx, lu, c, Cx, Cu, Cy,
+                            H, blob):
             return False, -1.0, zeta
         for t in range(H.shape[0]):
             for i in range(H.shape[1]):
@@ -268,7 +268,7 @@ def _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, problem, xs, 
 # ----------------------------------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem, iterate, derivs, gains, step, trial,
+def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, problem, iterate, derivs, gains, step, trial,
                soc_gains, soc_step, resto, tdx0, entries, reals, fc, flags, trace, restoration_rows):
     """`solvers/iddp.py:solve` with ``line_search: filter`` for the options `iddp_loop.unsupported` admits;
     arrays are updated in place. Returns ``(code, iterations, accepted, primal, dual, μ, ρ, cost, ω, η)``."""
@@ -297,7 +297,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
     primal, dual, cost, prox = np.nan, np.nan, np.nan, np.nan
     for it in range(max_iter + 1):
         code, h, cost, primal, dual, mu, eta, omega, prox = iteration_head(
-            f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT, lam_k, lamT_k, dx0,
+            f_sd, f_td, argp, resp, iw, w, pool, P, pT, xs, us, lams, lamT, lam_k, lamT_k, dx0,
             costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, every_step, mu, eta, omega, reals)
         if code != RUNNING:
             break
@@ -347,7 +347,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, problem
             resto_active, theta_R, zeta = True, theta_k, zeta_init
         if resto_active:
             # ---- FeasibilityRestoration.step: a Levenberg–Marquardt step on ½‖c‖²
-            ok, alpha, zeta = _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0,
+            ok, alpha, zeta = _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, pool, problem, xs, us, dx0,
                                                 derivs, gains, step, trial, tdx0, resto, zeta, fc, exact_resto,
                                                 ls_beta, alpha_min)
             if not ok:

@@ -27,7 +27,8 @@ import math
 
 import numpy as np
 from llvmlite import ir
-from numba import njit, types
+import numba
+from numba import njit, prange, types
 from numba.extending import intrinsic
 
 from problems import codegen
@@ -43,6 +44,12 @@ MAX_ITER, CONVERGED, NON_FINITE, RHO_EXCEEDED, C_FAILED, RESTORATION_FAILED = 0,
 RUNNING = -1  #: `iteration_head`: the iteration goes on
 #: rules for ρ after an accepted step (``solver.rho_update``), as the loops' flag
 RHO_RULES = {"always": 0, "unit_ratio": 1, "step_length": 2}
+
+# The loops contain a parallel region (`_stage_derivatives_threaded`). numba launches its threading layer when it
+# compiles one, not when it loads a function that calls one from its cache, and such a function then crashes at its
+# first call (a segmentation fault, measured with numba 0.68): `get_num_threads` launches it (idle threads until a
+# solve asks for more than one).
+numba.get_num_threads()
 
 
 def function_address(library, name: str) -> int:
@@ -89,6 +96,14 @@ class CFunctions:
                         np.zeros(max(f.sz_res() for f in fns.values()), np.uintp),
                         np.zeros(max(1, max(f.sz_iw() for f in fns.values())), np.int64),
                         np.zeros(max(1, max(f.sz_w() for f in fns.values()))))
+        self._pools: dict[int, tuple] = {}
+
+    def pool(self, threads: int) -> tuple:
+        """One set of pointer and work arrays per thread, as rows ``(argp, resp, iw, w)``: `_derivatives`
+        evaluates the stages on ``threads`` threads when it has more than one row (kept per count)."""
+        if threads not in self._pools:
+            self._pools[threads] = tuple(np.zeros((threads, b.size), b.dtype) for b in self.buffers)
+        return self._pools[threads]
 
 
 class CompiledLoop:
@@ -149,8 +164,8 @@ class CompiledLoop:
         """Solve from ``(xs, us)`` with zero multipliers (Armijo on the merit; the filter's loop is
         `solvers/iddp_filter_loop.py:run`): `outputs`."""
         iterate, trace, restoration, reals, flags = self.inputs(xs, us, opt)
-        out = solve_loop(*self.c.addresses, *self.c.buffers, *self.problem, *iterate, *self.derivs,
-                         *self.gains, *self.step, *self.trial, reals, np.array(flags, np.int64), trace)
+        out = solve_loop(*self.c.addresses, *self.c.buffers, self.c.pool(opt.threads), *self.problem, *iterate,
+                         *self.derivs, *self.gains, *self.step, *self.trial, reals, np.array(flags, np.int64), trace)
         return self.outputs(out, iterate, trace, restoration)
 
 
@@ -201,16 +216,41 @@ def _pymin(a, b):
 
 
 @njit(cache=True)
-def _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT,
-                 costs, lx, lu, c, Cx, Cu, Cy, H, blob) -> bool:
-    """`problems/fused.py:FusedDerivatives`: the one-stage derivative function at every stage, then the terminal one."""
+def _stage_derivatives(f_sd, argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H, lo, hi) -> bool:
+    """The one-stage derivative function at stages ``lo … hi-1``, on one set of pointer and work arrays."""
     ok = True
-    for t in range(us.shape[0]):
+    for t in range(lo, hi):
         argp[0], argp[1], argp[2] = xs[t].ctypes.data, us[t].ctypes.data, xs[t + 1].ctypes.data
         argp[3], argp[4] = P[t].ctypes.data, lams[t].ctypes.data
         resp[0], resp[1], resp[2], resp[3] = costs[t:].ctypes.data, lx[t].ctypes.data, lu[t].ctypes.data, c[t].ctypes.data
         resp[4], resp[5], resp[6], resp[7] = Cx[t].ctypes.data, Cu[t].ctypes.data, Cy[t].ctypes.data, H[t].ctypes.data
         ok = _call(f_sd, argp, resp, iw, w) and ok
+    return ok
+
+
+@njit(cache=True, parallel=True)
+def _stage_derivatives_threaded(f_sd, pool, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H) -> bool:
+    """`_stage_derivatives` with the stages cut into one contiguous block per row of ``pool``, the blocks on
+    numba's threads. A stage's outputs depend on its inputs only, so they are the one-thread outputs bit for bit."""
+    ARG, RES, IW, W = pool
+    n, N = ARG.shape[0], us.shape[0]
+    oks = np.ones(n, np.bool_)
+    for j in prange(n):
+        oks[j] = _stage_derivatives(f_sd, ARG[j], RES[j], IW[j], W[j], P, xs, us, lams, costs, lx, lu, c, Cx, Cu,
+                                    Cy, H, (N * j) // n, (N * (j + 1)) // n)
+    return oks.all()
+
+
+@njit(cache=True)
+def _derivatives(f_sd, f_td, argp, resp, iw, w, pool, P, pT, xs, us, lams, lamT,
+                 costs, lx, lu, c, Cx, Cu, Cy, H, blob) -> bool:
+    """`problems/fused.py:FusedDerivatives`: the one-stage derivative function at every stage (on as many threads
+    as ``pool`` has rows, `CFunctions.pool`), then the terminal one."""
+    if pool[0].shape[0] > 1:
+        ok = _stage_derivatives_threaded(f_sd, pool, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H)
+    else:
+        ok = _stage_derivatives(f_sd, argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H, 0,
+                                us.shape[0])
     argp[0], argp[1], argp[2] = xs[us.shape[0]].ctypes.data, pT.ctypes.data, lamT.ctypes.data
     resp[0] = blob.ctypes.data
     return _call(f_td, argp, resp, iw, w) and ok
@@ -285,13 +325,13 @@ def bcl_start(reals):
 
 
 @njit(cache=True)
-def iteration_head(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT, lam_k, lamT_k, dx0,
+def iteration_head(f_sd, f_td, argp, resp, iw, w, pool, P, pT, xs, us, lams, lamT, lam_k, lamT_k, dx0,
                    costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, every_step, mu, eta, omega, reals):
     """What both loops do first in an iteration: the derivatives at the iterate (eq. 9), the stopping test on
     ‖c‖∞ and ‖∇L‖∞ (eq. 21), then `proximal_center`. ``(code, h, cost, primal, dual, μ, η, ω, prox)``, code
     `RUNNING` when the iteration goes on to a step."""
-    if not _derivatives(f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT, costs, lx, lu, c, Cx, Cu, Cy, H,
-                        blob):
+    if not _derivatives(f_sd, f_td, argp, resp, iw, w, pool, P, pT, xs, us, lams, lamT, costs, lx, lu, c, Cx, Cu, Cy,
+                        H, blob):
         return C_FAILED, np.nan, np.nan, np.nan, np.nan, mu, eta, omega, np.nan
     h = blob[0]
     cost = kernels.total_cost(costs, h)
@@ -380,7 +420,7 @@ def _full_step_ratio(v0, unit_merit, slope):
 
 
 @njit(cache=True)
-def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, x0,
+def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, P, pT, x0,
                xs, us, lams, lamT, lam_k, lamT_k, dx0, K_last,
                costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, hxx,
                k, K, a, A, xi, Xi, xiT, XiT,
@@ -401,7 +441,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, P, pT, 
     primal, dual, cost, prox = np.nan, np.nan, np.nan, np.nan
     for it in range(max_iter + 1):
         code, h, cost, primal, dual, mu, eta, omega, prox = iteration_head(
-            f_sd, f_td, argp, resp, iw, w, P, pT, xs, us, lams, lamT, lam_k, lamT_k, dx0,
+            f_sd, f_td, argp, resp, iw, w, pool, P, pT, xs, us, lams, lamT, lam_k, lamT_k, dx0,
             costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, every_step, mu, eta, omega, reals)
         if code != RUNNING:
             break

@@ -14,9 +14,10 @@ bench:
   scaling:                  # time per iteration vs N on UR5 seed 0 with the task's T (dt = T / N)
     entries: [iddp_euler, iddp_paper_euler, iddp_variational, croco_euler]   # the default IDDP and the paper's §II one
     N: [10, 20, 50, 100, 200, 500, 1000]
-  solo:                     # IDDP on the Solo tasks (no peer supports the contact transcription)
-    - {problem: solo8_bowing, integrator: variational_constrained, dt: 0.02}
-    - {problem: solo12_spin, integrator: variational_constrained, dt: 0.02}
+  solo:                     # IDDP on the Solo tasks (no peer supports the contact transcription); threads: the
+                            # compiled path's solver.threads counts (1 is the default), repeats: timed runs (median)
+    - {problem: solo8_bowing, integrator: variational_constrained, dt: 0.02, threads: [1, 2], repeats: 5}
+    - {problem: solo12_spin, integrator: variational_constrained, dt: 0.02, threads: [1, 2], repeats: 5}
   quick:                    # `--quick`: a first look in about a minute
     seeds: [0, 1]
     dts: [0.01, 0.1]

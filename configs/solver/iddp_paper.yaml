@@ -53,6 +53,9 @@ proximal_center: bcl  # bcl (lambda^k, mu by the BCL rule, paper II-C) | every_s
                       # mu = mu_init throughout: SQP with the dual regularization 1/mu)
 hessian_multipliers: current   # current (eq. 9) | estimate (lambda^k + mu c)
 backend: numba        # numba (compiled kernels + fused CasADi calls) | numpy (the straightforward reference; same iterates)
+threads: 1            # threads of the compiled loop's stage derivatives (eq. 9; contiguous blocks of stages, the same
+                      # outputs bit for bit on any count): 2 on a 2-core machine halves their time in a single solve;
+                      # keep 1 in sweeps (their jobs already share the cores). The Python loop uses one thread
 loop: compiled        # compiled: the whole solve in one numba call that calls the compiled stage functions (solvers/iddp_loop.py,
                       # and solvers/iddp_filter_loop.py for line_search filter;
                       # the Python loop's iterates bit for bit), used when compile, backend numba, the linear rollout and no

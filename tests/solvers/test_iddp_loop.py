@@ -52,11 +52,13 @@ def acrobot_compiled(tmp_path_factory):
 
 @pytest.mark.parametrize("integrator", ["euler", "variational"])
 @pytest.mark.parametrize("options", [{}, {"merit": "pdal"}, {"rho_update": "unit_ratio"}, {"exact_hessian": False},
-                                     {"rho_update": "step_length", "proximal_center": "every_step", "mu_init": 1e4}],
-                         ids=["paper", "pdal", "unit_ratio", "gauss_newton", "step_length_every_step"])
+                                     {"rho_update": "step_length", "proximal_center": "every_step", "mu_init": 1e4},
+                                     {"threads": 3}],
+                         ids=["paper", "pdal", "unit_ratio", "gauss_newton", "step_length_every_step", "three_threads"])
 def test_compiled_loop_gives_the_python_loops_solve(acrobot_compiled, integrator, options):
     """The acrobot swing-up from hanging (Euler 50 ms: 332 iterations; variational 100 ms: 53, μ from 10 to 1e8):
-    BCL updates, backtracking and ρ changes on the way."""
+    BCL updates, backtracking and ρ changes on the way. With ``threads: 3`` the compiled loop evaluates the
+    stage derivatives in three blocks on numba's threads (more blocks than this machine may have cores)."""
     ocps, spec = acrobot_compiled
     ocp = ocps[integrator]
     python, compiled, seen = _both(ocp, *initial_guess(spec, ocp), max_iter=400, **options)
@@ -73,6 +75,12 @@ def test_compiled_loop_on_the_paper_task():
     python, compiled, _ = _both(ocp, *initial_guess(spec, ocp), max_iter=200)
     assert python.status == "converged"
     _assert_same(python, compiled, ocp)
+
+
+def test_threads_must_be_a_positive_integer():
+    for bad in (0, -1, 1.5):
+        with pytest.raises(ValueError, match="solver.threads"):
+            iddp.IDDPOptions.from_dict({"threads": bad}).validate()
 
 
 def test_exit_codes_match_the_python_loop(acrobot_compiled):
@@ -135,12 +143,13 @@ class _FilterEvents:
 @pytest.mark.parametrize("changes", [{}, {"filter_theta_norm": "l1", "filter_restoration": False,
                                       "filter_restoration_multiplier_max": 0.0},
                                      {"proximal_center": "bcl", "mu_init": 10.0, "rho_update": "unit_ratio"},
-                                     {"filter_restoration_hessian": "gauss_newton", "rho_update": "always"}],
-                         ids=["default", "l1_fallback", "bcl_unit_ratio", "gauss_newton_restoration"])
+                                     {"filter_restoration_hessian": "gauss_newton", "rho_update": "always"},
+                                     {"threads": 2}],
+                         ids=["default", "l1_fallback", "bcl_unit_ratio", "gauss_newton_restoration", "two_threads"])
 def test_filter_loop_gives_the_python_loops_solve(acrobot_compiled, integrator, changes, monkeypatch):
     """The default (filter line search, second-order corrections, every-step proximal centre, Crocoddyl's ρ rule)
     and variants of it, on the acrobot swing-up from hanging: the compiled filter loop's iterates are the
-    Python loop's, bit for bit."""
+    Python loop's, bit for bit, also with the stage derivatives on two threads."""
     ocps, spec = acrobot_compiled
     ocp = ocps[integrator]
     events = _FilterEvents(monkeypatch)

@@ -1,7 +1,8 @@
 """Solo compiled: its exact stage derivatives are large enough to be built at `-O0`
 (`problems/codegen.py:LARGE_FUNCTION`), and the compiled path gives the iterates of CasADi's virtual
 machine. Both evaluate the same IEEE operations in the same order (no fast-math, no FMA contraction at
--O0 on x86-64, one libm in the process), so the iterates are equal, not close."""
+-O0 on x86-64, one libm in the process), so the iterates are equal, not close; so are those of the compiled
+loop evaluating the stages on several threads (`solver.threads`)."""
 import numpy as np
 
 from integrators.variational import ConstrainedVariationalIntegrator
@@ -16,11 +17,13 @@ def test_solo8_compiled_gives_the_virtual_machines_iterates(tmp_path):
     integrator = ConstrainedVariationalIntegrator()
     stage, _ = transcribe(spec, integrator, 0.05, compile=False).batched_derivatives.symbolic(True)
     assert stage.n_instructions() > codegen.LARGE_FUNCTION and codegen.flags_for(stage) == codegen.LARGE_FLAGS
-    runs = {c: IDDP(compile=c, cache_dir=str(tmp_path), max_iter=10).solve_problem(spec, integrator, 0.05)
-            for c in (False, True)}
-    vm, compiled = runs[False], runs[True]
-    assert compiled.iterations == vm.iterations >= 3
-    np.testing.assert_array_equal(compiled.xs, vm.xs)
-    np.testing.assert_array_equal(compiled.us, vm.us)
-    for a, b in zip(compiled.trace, vm.trace):
-        assert a["primal_residual"] == b["primal_residual"] and a["dual_residual"] == b["dual_residual"]
+    runs = {(c, n): IDDP(compile=c, cache_dir=str(tmp_path), max_iter=10, threads=n).solve_problem(spec, integrator,
+                                                                                                0.05)
+            for c, n in ((False, 1), (True, 1), (True, 3))}  # 3 threads: blocks of 1, 1 and 2 of the 4 stages
+    vm = runs[False, 1]
+    for compiled in (runs[True, 1], runs[True, 3]):
+        assert compiled.iterations == vm.iterations >= 3
+        np.testing.assert_array_equal(compiled.xs, vm.xs)
+        np.testing.assert_array_equal(compiled.us, vm.us)
+        for a, b in zip(compiled.trace, vm.trace):
+            assert a["primal_residual"] == b["primal_residual"] and a["dual_residual"] == b["dual_residual"]
