@@ -56,13 +56,15 @@ def run(loop, xs, us, opt):
 
 class FilterBuffers:
     """What the filter loop needs beyond `iddp_loop.CompiledLoop`'s buffers: the second-order correction's
-    gains, step and constraint values, restoration's Hessian and zero arrays, the filter's entries."""
+    gain vectors and the factors they reuse, its step and constraint values, restoration's Hessian and zero arrays, the filter's entries."""
 
     def __init__(self, shape, nz: int, max_iter: int):
         N, nx, ndx, nu, nc, nT = shape
         e, z = np.empty, np.zeros
-        self.soc_gains = (e((N, nu)), e((N, nu, ndx)), e((N, ndx)), e((N, ndx, ndx)), e((N, nc)), e((N, nc, ndx)),
-                          e(nT), e((nT, ndx)))
+        # a correction's k, a, ξ, ξ_N (its K, A, Ξ, Ξ_N are the step's), and the step's stage factors and M_wx
+        # (`iddp_kernels.backward_vector_pass`)
+        nw = nu + ndx
+        self.soc_gains = (e((N, nu)), e((N, ndx)), e((N, nc)), e(nT), e((N, nw, nw)), e((N, nw, ndx)))
         self.soc_step = (e((N + 1, ndx)), e((N, nu)), e((N, nc)), e(nT), e((N, nc)), e(nT))
         # restoration: H₀, h_xx₀ (at λ = 0), the multiplier copy λ = c, zero gradients and multipliers
         self.resto = (e((N, nz, nz)), e((ndx, ndx)), e((N, nc)), e(nT), z((N, ndx)), z((N, nu)), z(ndx), z((N, nc)),
@@ -160,15 +162,18 @@ def _add(c, cT, dc, dcT, out, outT):
 
 @njit(cache=True)
 def _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, lams, lam_k, lamT, lamT_k, mu, rho,
-                   step, soc_gains, soc_step, trial, tdx0, theta0, phi0, fc, fr, entries, fi, flags, ls_beta,
+                   gains, step, soc_gains, soc_step, trial, tdx0, theta0, phi0, fc, fr, entries, fi, flags, ls_beta,
                    alpha_min):
     """`FilterLineSearch.search` along ``step`` from the iterate of ``derivs`` (measures ``theta0``, ``phi0``), with its
     second-order corrections of a rejected full step (`_second_order_correction`, eq. (17) from
     ``c_soc ← c_soc + c(x + d_soc)``): ``(ok, α, corrected)``, α = −1 when no step length is accepted; the
-    accepted point is in ``trial`` and ``tdx0``, a corrected step in ``soc_step``."""
+    accepted point is in ``trial`` and ``tdx0``, a corrected step in ``soc_step``. A correction changes c only, so
+    its backward pass is `iddp_kernels.backward_vector_pass` on the step's factors (``soc_gains``), with the step's
+    K, A, Ξ, Ξ_N (``gains``): the full pass's values, bit for bit."""
     costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, hxx = derivs
     dxs, dus, dlams, dlamT = step
-    k2, K2, a2, A2, xi2, Xi2, xiT2, XiT2 = soc_gains
+    K, A, Xi, XiT = gains[1], gains[3], gains[5], gains[7]
+    k2, a2, xi2, xiT2, Ls, Mwxs = soc_gains
     sdxs, sdus, sdlams, sdlamT, c_soc, cT_soc = soc_step
     xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
     theta_min_factor, kappa_soc, theta_max_factor = fc[6], fc[7], fc[8]
@@ -190,10 +195,9 @@ def _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs
             _add(c, cT, tc, tcT, c_soc, cT_soc)
             theta_prev = theta
             for _ in range(soc_max):
-                if not kernels.backward_pass_kernel(H, lx, lu, c_soc, Cx, Cu, Cy, hx, hxx, cT_soc, CT, lams, lam_k,
-                                                    lamT, lamT_k, mu, rho, k2, K2, a2, A2, xi2, Xi2, xiT2, XiT2):
-                    break
-                kernels.linear_rollout_kernel(k2, K2, a2, A2, xi2, Xi2, xiT2, XiT2, dx0, sdxs, sdus, sdlams, sdlamT)
+                kernels.backward_vector_pass(lx, lu, c_soc, Cx, Cu, Cy, hx, cT_soc, CT, lams, lam_k, lamT, lamT_k, mu,
+                                             Ls, Mwxs, k2, a2, xi2, xiT2)
+                kernels.linear_rollout_kernel(k2, K, a2, A, xi2, Xi, xiT2, XiT, dx0, sdxs, sdus, sdlams, sdlamT)
                 ok, theta_soc, phi_soc = _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, 1.0, xs, sdxs, us,
                                                          sdus, trial, tdx0, l2)
                 if not ok:
@@ -286,6 +290,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
     kappa_R, zeta_init, mult_max = fc[9], fc[13], fc[16]
     max_iter, pd, rho_rule, every_step = flags[0], flags[1] != 0, flags[2], flags[3] != 0
     l2, fallback, resto_on, exact_resto = flags[4] != 0, flags[6] != 0, flags[7] != 0, flags[8] != 0
+    soc_max = flags[5]
     fi = np.zeros(4, np.int64)
     fr = np.array([np.nan, np.nan, 0.0])
     argp[0], argp[1], resp[0] = xs[0].ctypes.data, x0.ctypes.data, dx0.ctypes.data
@@ -314,8 +319,10 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
                 _filter_add(entries, fi, theta_k, cost)  # FeasibilityRestoration.begin
                 resto_active, theta_R, zeta = True, theta_k, zeta_init
         while rho <= rho_max and not resto_active:
-            if not kernels.backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k,
-                                                mu, rho, k, K, a, A, xi, Xi, xiT, XiT):
+            # the stage factors are kept for the corrections' vector passes
+            if not kernels.backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT,
+                                                 lamT_k, mu, rho, k, K, a, A, xi, Xi, xiT, XiT, soc_gains[4],
+                                                 soc_gains[5], soc_max > 0):
                 rho *= rho_inc
                 continue
             kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
@@ -323,7 +330,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
                                                lams, lamT, dlams, dlamT)
             ratio = 1.0
             ok, alpha, soc_used = _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, lams,
-                                                 lam_k, lamT, lamT_k, mu, rho, step, soc_gains, soc_step, trial, tdx0,
+                                                 lam_k, lamT, lamT_k, mu, rho, gains, step, soc_gains, soc_step, trial, tdx0,
                                                  theta_k, cost, fc, fr, entries, fi, flags, ls_beta, alpha_min)
             if not ok:
                 return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta

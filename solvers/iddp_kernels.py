@@ -65,9 +65,124 @@ def cho_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, fastmath=False)
+def _terminal_gradient(hx, cT, CT, lamT, lamT_k, mu, xiT, Vx):
+    """The terminal node's multiplier step ξ_N = μ ĉ_N and gradient V_x = h_x + C_Nᵀ(λ_N + ξ_N)."""
+    for i in range(CT.shape[0]):
+        xiT[i] = mu * (cT[i] - (lamT[i] - lamT_k[i]) / mu)
+    for j in range(CT.shape[1]):
+        s = hx[j]
+        for i in range(CT.shape[0]):
+            s += CT[i, j] * (lamT[i] + xiT[i])
+        Vx[j] = s
+
+
+@njit(cache=True, fastmath=False)
+def _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx):
+    """Stage t's ĉ = c − (λ − λᵏ)/μ, C_w = [C_u C_y], Q_x = ℓ_x + C_xᵀλ, and its rows with a nonzero (u, y) part
+    (``rows``) and x part (``xrows``): ``(len(rows), len(xrows))``."""
+    nc, ndx = Cx.shape[1], Cx.shape[2]
+    nu = Cu.shape[2]
+    nr = 0
+    nxr = 0
+    for i in range(nc):
+        chat[i] = c[t, i] - (lams[t, i] - lam_k[t, i]) / mu
+        nz = False
+        for j in range(nu):
+            Cw[i, j] = Cu[t, i, j]
+            nz = nz or Cu[t, i, j] != 0.0
+        for j in range(ndx):
+            Cw[i, nu + j] = Cy[t, i, j]
+            nz = nz or Cy[t, i, j] != 0.0
+        if nz:
+            rows[nr] = i
+            nr += 1
+        nzx = False
+        for j in range(ndx):
+            nzx = nzx or Cx[t, i, j] != 0.0
+        if nzx:
+            xrows[nxr] = i
+            nxr += 1
+    for j in range(ndx):
+        s = lx[t, j]
+        for r in range(nxr):
+            i = xrows[r]
+            s += Cx[t, i, j] * lams[t, i]
+        Qx[j] = s
+    return nr, nxr
+
+
+@njit(cache=True, fastmath=False)
+def backward_vector_pass(lx, lu, c, Cx, Cu, Cy, hx, cT, CT, lams, lam_k, lamT, lamT_k, mu, Ls, Mwxs, k, a, xi, xiT):
+    """The vector parts of the gains (k, a, ξ, ξ_N) for constraint values ``(c, cT)`` at the matrices of the last
+    `backward_pass_factors` call with ``keep`` (same H, C, λ, λᵏ, μ, ρ; a second-order correction changes c only):
+    its stage factors ``Ls`` and M_wx ``Mwxs`` are reused, K, A, Ξ and Ξ_N are that call's. Every entry is computed
+    by the same operations in the same order as there, so it is the full pass's value bit for bit."""
+    N, nc, ndx = Cx.shape
+    nu = Cu.shape[2]
+    nw = nu + ndx
+    Vx = np.empty(ndx)
+    _terminal_gradient(hx, cT, CT, lamT, lamT_k, mu, xiT, Vx)
+    Cw = np.empty((nc, nw))
+    chat = np.empty(nc)
+    R = np.empty((nw, 1))
+    Qx = np.empty(ndx)
+    rows = np.empty(nc, np.int64)
+    xrows = np.empty(nc, np.int64)
+    for t in range(N - 1, -1, -1):
+        Mwx = Mwxs[t]
+        nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx)
+        for p in range(nw):
+            R[p, 0] = lu[t, p] if p < nu else Vx[p - nu]
+        for r in range(nr):
+            i = rows[r]
+            wi = lams[t, i] + mu * chat[i]
+            for p in range(nw):
+                cip = Cw[i, p]
+                if cip != 0.0:
+                    R[p, 0] += cip * wi
+        cho_solve_inplace(Ls[t], R, nw, 1)
+        for p in range(nw):
+            R[p, 0] = -R[p, 0]
+        for p in range(nu):
+            k[t, p] = R[p, 0]
+        for p in range(ndx):
+            a[t, p] = R[nu + p, 0]
+        for i in range(nc):
+            s = chat[i]
+            for p in range(nw):
+                cip = Cw[i, p]
+                if cip != 0.0:
+                    s += cip * R[p, 0]
+            xi[t, i] = mu * s
+        for j in range(ndx):
+            Vx[j] = Qx[j]
+        for r in range(nxr):
+            i = xrows[r]
+            f = mu * chat[i]
+            for j in range(ndx):
+                Vx[j] += f * Cx[t, i, j]
+        for p in range(nw):
+            f = R[p, 0]
+            for j in range(ndx):
+                Vx[j] += Mwx[p, j] * f
+
+
+@njit(cache=True, fastmath=False)
 def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
                          k, K, a, A, xi, Xi, xiT, XiT):
     """Fill the gain arrays; return False when a stage fails the inertia test."""
+    nw = Cu.shape[2] + Cx.shape[2]
+    return backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
+                                 k, K, a, A, xi, Xi, xiT, XiT, np.empty((1, nw, nw)), np.empty((1, nw, Cx.shape[2])),
+                                 False)
+
+
+@njit(cache=True, fastmath=False)
+def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
+                          k, K, a, A, xi, Xi, xiT, XiT, Ls, Mwxs, keep):
+    """`backward_pass_kernel`, each stage's condensed matrix (its Cholesky factor in the lower triangle) and
+    M_wx built in ``Ls[t]`` and ``Mwxs[t]`` when ``keep`` (`backward_vector_pass` reuses them), else in
+    ``Ls[0]`` and ``Mwxs[0]``."""
     N, nc, ndx = Cx.shape
     nu = Cu.shape[2]
     nw = nu + ndx
@@ -75,15 +190,11 @@ def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k,
     Vx = np.empty(ndx)
     Vxx = np.empty((ndx, ndx))
     # terminal node: V_N after maximising over δλ_N
+    _terminal_gradient(hx, cT, CT, lamT, lamT_k, mu, xiT, Vx)
     for i in range(nT):
-        xiT[i] = mu * (cT[i] - (lamT[i] - lamT_k[i]) / mu)
         for j in range(ndx):
             XiT[i, j] = mu * CT[i, j]
     for j in range(ndx):
-        s = hx[j]
-        for i in range(nT):
-            s += CT[i, j] * (lamT[i] + xiT[i])
-        Vx[j] = s
         for l in range(ndx):
             s = hxx[j, l]
             for i in range(nT):
@@ -91,40 +202,15 @@ def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k,
             Vxx[j, l] = s
     Cw = np.empty((nc, nw))
     chat = np.empty(nc)
-    M = np.empty((nw, nw))
     R = np.empty((nw, 1 + ndx))  # [mw | Mwx], overwritten by the solution
-    Mwx = np.empty((nw, ndx))
     Qx = np.empty(ndx)
     rows = np.empty(nc, np.int64)  # constraint rows with a nonzero (u, y) part at this stage
     xrows = np.empty(nc, np.int64)  # rows with a nonzero x part
     for t in range(N - 1, -1, -1):
         Ht = H[t]
-        nr = 0
-        nxr = 0
-        for i in range(nc):
-            chat[i] = c[t, i] - (lams[t, i] - lam_k[t, i]) / mu
-            nz = False
-            for j in range(nu):
-                Cw[i, j] = Cu[t, i, j]
-                nz = nz or Cu[t, i, j] != 0.0
-            for j in range(ndx):
-                Cw[i, nu + j] = Cy[t, i, j]
-                nz = nz or Cy[t, i, j] != 0.0
-            if nz:
-                rows[nr] = i
-                nr += 1
-            nzx = False
-            for j in range(ndx):
-                nzx = nzx or Cx[t, i, j] != 0.0
-            if nzx:
-                xrows[nxr] = i
-                nxr += 1
-        for j in range(ndx):
-            s = lx[t, j]
-            for r in range(nxr):
-                i = xrows[r]
-                s += Cx[t, i, j] * lams[t, i]
-            Qx[j] = s
+        M = Ls[t if keep else 0]
+        Mwx = Mwxs[t if keep else 0]
+        nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx)
         # condensed matrix and right-hand sides, as rank-one updates over the active rows
         # (inactive path rows are all-zero; structural zeros of C_w, e.g. F_y = −I, are skipped)
         for p in range(nw):
