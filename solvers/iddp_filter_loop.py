@@ -49,14 +49,15 @@ def run(loop, xs, us, opt):
     flags += [opt.filter_theta_norm == "l2", opt.soc_max, opt.filter_fallback, opt.filter_restoration,
               opt.filter_restoration_hessian == "exact", opt.filter_max_resets, opt.filter_reset_trigger]
     out = solve_loop(*loop.c.addresses, *loop.c.buffers, loop.c.pool(opt.threads), loop.problem, iterate,
-                     loop.derivs, loop.gains, loop.step, loop.trial, b.soc_gains, b.soc_step, b.resto, b.tdx0, b.entries, reals,
-                     filter_constants(opt), np.array(flags, np.int64), trace, restoration)
+                     loop.derivs, loop.gains, loop.step, loop.trial, b.soc_gains, b.soc_step, b.resto, b.tdx0,
+                     b.entries, reals, filter_constants(opt), np.array(flags, np.int64), trace, restoration)
     return loop.outputs(out, iterate, trace, restoration)
 
 
 class FilterBuffers:
     """What the filter loop needs beyond `iddp_loop.CompiledLoop`'s buffers: the second-order correction's
-    gain vectors and the factors they reuse, its step and constraint values, restoration's Hessian and zero arrays, the filter's entries."""
+    gain vectors and the factors they reuse, its step and constraint values, restoration's Hessian and zero arrays,
+    the filter's entries."""
 
     def __init__(self, shape, nz: int, max_iter: int):
         N, nx, ndx, nu, nc, nT = shape
@@ -272,8 +273,8 @@ def _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, pool, problem
 # ----------------------------------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, problem, iterate, derivs, gains, step, trial,
-               soc_gains, soc_step, resto, tdx0, entries, reals, fc, flags, trace, restoration_rows):
+def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, problem, iterate, derivs, gains, step,
+               trial, soc_gains, soc_step, resto, tdx0, entries, reals, fc, flags, trace, restoration_rows):
     """`solvers/iddp.py:solve` with ``line_search: filter`` for the options `iddp_loop.unsupported` admits;
     arrays are updated in place. Returns ``(code, iterations, accepted, primal, dual, μ, ρ, cost, ω, η)``."""
     P, pT, x0 = problem
@@ -330,8 +331,8 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
                                                lams, lamT, dlams, dlamT)
             ratio = 1.0
             ok, alpha, soc_used = _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, lams,
-                                                 lam_k, lamT, lamT_k, mu, rho, gains, step, soc_gains, soc_step, trial, tdx0,
-                                                 theta_k, cost, fc, fr, entries, fi, flags, ls_beta, alpha_min)
+                                                 lam_k, lamT, lamT_k, mu, rho, gains, step, soc_gains, soc_step, trial,
+                                                 tdx0, theta_k, cost, fc, fr, entries, fi, flags, ls_beta, alpha_min)
             if not ok:
                 return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
             if alpha < 0.0 and fallback:

@@ -18,7 +18,9 @@ filter`` (the default `solver=iddp`) `CompiledLoop.run` calls the filter SQP's l
 `solvers/iddp_filter_loop.py`, on the same buffers. Everything else
 (box rows, the feasible rollout, row scalings, estimated Hessian multipliers, the NumPy
 backend, a phase clock, verbose printing) runs the Python loop (`unsupported` says why).
-A callback gets every iteration's entry after the solve, in order.
+A callback gets every iteration's entry after the solve, in order. With ``threads`` > 1 the stage
+derivatives are evaluated in that many contiguous blocks of stages on numba's threads, with the same
+outputs (`_derivatives`).
 """
 from __future__ import annotations
 

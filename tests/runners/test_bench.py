@@ -35,7 +35,11 @@ def test_report_only_regenerates_bench_md_from_raw_measurements(tmp_path):
                      _row("croco_fddp_euler", dt, seed, base, success=False)]
     scal = {"iddp_euler": [[n, 1e-5 + 3e-5 * n] for n in (10, 100, 1000)]}
     raw = tmp_path / "bench.json"
-    raw.write_text(json.dumps({"cfg": cfg, "rows": rows, "scaling": scal, "solo": [], "elapsed_s": 60.0,
+    solo = [{"problem": "solo12_spin", "dt": 0.02, "compiled": c, "threads": n, "status": "converged",
+             "iterations": 5, "per_iter_s": t, "solve_s": 5 * t, "build_s": 0.0, "background_build_s": 0.0,
+             "per_iter_runs_s": [t, t]}
+            for c, n, t in ((True, 1, 0.022), (True, 2, 0.021), (False, 1, 0.2))]
+    raw.write_text(json.dumps({"cfg": cfg, "rows": rows, "scaling": scal, "solo": solo, "elapsed_s": 60.0,
                                "date": "2026-12-13T04:00:00+00:00"}))
     out, figs = tmp_path / "BENCH.md", tmp_path / "figures"
     assert bench.main(["--report-only", "--raw", str(raw), "--out", str(out), "--figures", str(figs)]) == 0
@@ -48,6 +52,12 @@ def test_report_only_regenerates_bench_md_from_raw_measurements(tmp_path):
     assert "| croco_fddp_euler | 0.0" in text and "| 0/4 | 4/4 |" in text
     # the breakdown: phases and total of the Python loop ("other" = total − phases), then the default loop's time
     assert "| iddp_euler | 100 | 1.200 | 0.600 | 0.000 | 0.300 | 0.900 | 3.000 | 2.400 |" in text
+    # the Solo rows: the default (compiled, one thread) under the plain key a script reads back, the others named
+    assert "solo12_spin ms per iteration: 22.000" in text
+    assert "solo12_spin ms per iteration (2 threads): 21.000" in text
+    assert "solo12_spin ms per iteration (CasADi VM): 200.000" in text
+    assert ("| solo12_spin | 0.02 | compiled, 2 threads | 0.0 | 0.0 | converged | 5 | 21.000 | 0.105 "
+            "| 21.000, 21.000 |") in text
     assert (figs / "bench_scaling.png").exists() and (figs / "bench_profile.png").exists()
     assert math.isfinite(slope)
 
