@@ -40,8 +40,8 @@ def norm(x: np.ndarray) -> float:
 def _householder(M: list[list[float]], k: int, rows: int) -> tuple[list[float], float]:
     """The reflector ``(v, vᵀv)`` mapping ``M[k:rows][k]`` onto ``−sign(M[k][k])·‖·‖ e_k`` (no cancellation
     in ``v_k``); ``v`` is indexed like the rows, zero above ``k``."""
-    norm = math.sqrt(sum(M[i][k] * M[i][k] for i in range(k, rows)))
-    alpha = -math.copysign(norm, M[k][k])
+    length = math.sqrt(sum(M[i][k] * M[i][k] for i in range(k, rows)))
+    alpha = -math.copysign(length, M[k][k])
     v = [0.0] * k + [M[k][k] - alpha] + [M[i][k] for i in range(k + 1, rows)]
     return v, sum(v[i] * v[i] for i in range(k, rows))
 

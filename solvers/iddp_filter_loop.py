@@ -291,7 +291,6 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
     kappa_R, zeta_init, mult_max = fc[9], fc[13], fc[16]
     max_iter, pd, rho_rule, every_step = flags[0], flags[1] != 0, flags[2], flags[3] != 0
     l2, fallback, resto_on, exact_resto = flags[4] != 0, flags[6] != 0, flags[7] != 0, flags[8] != 0
-    soc_max = flags[5]
     fi = np.zeros(4, np.int64)
     fr = np.array([np.nan, np.nan, 0.0])
     argp[0], argp[1], resp[0] = xs[0].ctypes.data, x0.ctypes.data, dx0.ctypes.data
@@ -323,7 +322,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
             # the stage factors are kept for the corrections' vector passes
             if not kernels.backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT,
                                                  lamT_k, mu, rho, k, K, a, A, xi, Xi, xiT, XiT, soc_gains[4],
-                                                 soc_gains[5], soc_max > 0):
+                                                 soc_gains[5]):
                 rho *= rho_inc
                 continue
             kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)

@@ -112,14 +112,60 @@ def _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx
 
 
 @njit(cache=True, fastmath=False)
+def _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, R):
+    """``R[:, 0] = [ℓ_u; V_x] + Σᵢ C_wᵢᵀ(λᵢ + μ ĉᵢ)`` over the rows with a (u, y) part: the right-hand side of stage t's
+    condensed system (eq. 17), ``Vx`` the next stage's value gradient."""
+    nu, nw = lu.shape[1], R.shape[0]
+    for p in range(nw):
+        R[p, 0] = lu[t, p] if p < nu else Vx[p - nu]
+    for r in range(nr):
+        i = rows[r]
+        wi = lams[t, i] + mu * chat[i]
+        for p in range(nw):
+            cip = Cw[i, p]
+            if cip != 0.0:
+                R[p, 0] += cip * wi
+
+
+@njit(cache=True, fastmath=False)
+def _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, Mwx, mu, k, a, xi, Vx):
+    """From the solution ``R[:, 0]`` (negated): stage t's k, a and ξ = μ(ĉ + C_w R[:, 0]), and its value gradient
+    ``V_x = Q_x + μ C_xᵀĉ + M_wxᵀ R[:, 0]`` into ``Vx``."""
+    nu, ndx, nc = k.shape[1], a.shape[1], chat.shape[0]
+    nw = nu + ndx
+    for p in range(nu):
+        k[t, p] = R[p, 0]
+    for p in range(ndx):
+        a[t, p] = R[nu + p, 0]
+    for i in range(nc):
+        s = chat[i]
+        for p in range(nw):
+            cip = Cw[i, p]
+            if cip != 0.0:
+                s += cip * R[p, 0]
+        xi[t, i] = mu * s
+    for j in range(ndx):
+        Vx[j] = Qx[j]
+    for r in range(nxr):
+        i = xrows[r]
+        f = mu * chat[i]
+        for j in range(ndx):
+            Vx[j] += f * Cx[t, i, j]
+    for p in range(nw):
+        f = R[p, 0]
+        for j in range(ndx):
+            Vx[j] += Mwx[p, j] * f
+
+
+@njit(cache=True, fastmath=False)
 def backward_vector_pass(lx, lu, c, Cx, Cu, Cy, hx, cT, CT, lams, lam_k, lamT, lamT_k, mu, Ls, Mwxs, k, a, xi, xiT):
     """The vector parts of the gains (k, a, ξ, ξ_N) for constraint values ``(c, cT)`` at the matrices of the last
-    `backward_pass_factors` call with ``keep`` (same H, C, λ, λᵏ, μ, ρ; a second-order correction changes c only):
-    its stage factors ``Ls`` and M_wx ``Mwxs`` are reused, K, A, Ξ and Ξ_N are that call's. Every entry is computed
-    by the same operations in the same order as there, so it is the full pass's value bit for bit."""
+    `backward_pass_factors` call that kept its stage factors (same H, C, λ, λᵏ, μ, ρ; a second-order correction
+    changes c only): those factors ``Ls`` and M_wx ``Mwxs`` are reused, K, A, Ξ and Ξ_N are that call's. The right-hand
+    side, the solve of its column and the vector gains are the full pass's operations in its order (`_stage_rhs`,
+    `cho_solve_inplace`, `_stage_vector_gains`), so every entry is the full pass's value bit for bit."""
     N, nc, ndx = Cx.shape
-    nu = Cu.shape[2]
-    nw = nu + ndx
+    nw = Cu.shape[2] + ndx
     Vx = np.empty(ndx)
     _terminal_gradient(hx, cT, CT, lamT, lamT_k, mu, xiT, Vx)
     Cw = np.empty((nc, nw))
@@ -129,42 +175,12 @@ def backward_vector_pass(lx, lu, c, Cx, Cu, Cy, hx, cT, CT, lams, lam_k, lamT, l
     rows = np.empty(nc, np.int64)
     xrows = np.empty(nc, np.int64)
     for t in range(N - 1, -1, -1):
-        Mwx = Mwxs[t]
         nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx)
-        for p in range(nw):
-            R[p, 0] = lu[t, p] if p < nu else Vx[p - nu]
-        for r in range(nr):
-            i = rows[r]
-            wi = lams[t, i] + mu * chat[i]
-            for p in range(nw):
-                cip = Cw[i, p]
-                if cip != 0.0:
-                    R[p, 0] += cip * wi
+        _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, R)
         cho_solve_inplace(Ls[t], R, nw, 1)
         for p in range(nw):
             R[p, 0] = -R[p, 0]
-        for p in range(nu):
-            k[t, p] = R[p, 0]
-        for p in range(ndx):
-            a[t, p] = R[nu + p, 0]
-        for i in range(nc):
-            s = chat[i]
-            for p in range(nw):
-                cip = Cw[i, p]
-                if cip != 0.0:
-                    s += cip * R[p, 0]
-            xi[t, i] = mu * s
-        for j in range(ndx):
-            Vx[j] = Qx[j]
-        for r in range(nxr):
-            i = xrows[r]
-            f = mu * chat[i]
-            for j in range(ndx):
-                Vx[j] += f * Cx[t, i, j]
-        for p in range(nw):
-            f = R[p, 0]
-            for j in range(ndx):
-                Vx[j] += Mwx[p, j] * f
+        _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, Mwxs[t], mu, k, a, xi, Vx)
 
 
 @njit(cache=True, fastmath=False)
@@ -173,20 +189,20 @@ def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k,
     """Fill the gain arrays; return False when a stage fails the inertia test."""
     nw = Cu.shape[2] + Cx.shape[2]
     return backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
-                                 k, K, a, A, xi, Xi, xiT, XiT, np.empty((1, nw, nw)), np.empty((1, nw, Cx.shape[2])),
-                                 False)
+                                 k, K, a, A, xi, Xi, xiT, XiT, np.empty((1, nw, nw)), np.empty((1, nw, Cx.shape[2])))
 
 
 @njit(cache=True, fastmath=False)
 def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
-                          k, K, a, A, xi, Xi, xiT, XiT, Ls, Mwxs, keep):
-    """`backward_pass_kernel`, each stage's condensed matrix (its Cholesky factor in the lower triangle) and
-    M_wx built in ``Ls[t]`` and ``Mwxs[t]`` when ``keep`` (`backward_vector_pass` reuses them), else in
-    ``Ls[0]`` and ``Mwxs[0]``."""
+                          k, K, a, A, xi, Xi, xiT, XiT, Ls, Mwxs):
+    """`backward_pass_kernel` with each stage's condensed matrix (its Cholesky factor in the lower triangle) and
+    M_wx built in ``Ls[t]`` and ``Mwxs[t]``, kept for `backward_vector_pass`, when they have a row per stage;
+    with one row, every stage builds them there."""
     N, nc, ndx = Cx.shape
     nu = Cu.shape[2]
     nw = nu + ndx
     nT = CT.shape[0]
+    keep = Ls.shape[0] == N
     Vx = np.empty(ndx)
     Vxx = np.empty((ndx, ndx))
     # terminal node: V_N after maximising over δλ_N
@@ -211,20 +227,18 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
         M = Ls[t if keep else 0]
         Mwx = Mwxs[t if keep else 0]
         nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx)
-        # condensed matrix and right-hand sides, as rank-one updates over the active rows
-        # (inactive path rows are all-zero; structural zeros of C_w, e.g. F_y = −I, are skipped)
+        # condensed matrix, as rank-one updates over the active rows (inactive path rows are all-zero; structural
+        # zeros of C_w, e.g. F_y = −I, are skipped), and right-hand sides; R[:, 0] reads V_x of stage t + 1
         for p in range(nw):
             for q in range(p + 1):
                 M[p, q] = Ht[ndx + p, ndx + q]
             for q in range(ndx):
                 Mwx[p, q] = Ht[ndx + p, q]
-            R[p, 0] = lu[t, p] if p < nu else Vx[p - nu]
         for p in range(ndx):
             for q in range(p + 1):
                 M[nu + p, nu + q] += Vxx[p, q]
         for r in range(nr):
             i = rows[r]
-            wi = lams[t, i] + mu * chat[i]
             for p in range(nw):
                 cip = Cw[i, p]
                 if cip != 0.0:
@@ -233,7 +247,7 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
                         M[p, q] += f * Cw[i, q]
                     for q in range(ndx):
                         Mwx[p, q] += f * Cx[t, i, q]
-                    R[p, 0] += cip * wi
+        _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, R)
         for p in range(nw):
             M[p, p] += rho
             for q in range(ndx):
@@ -245,46 +259,37 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
             for q in range(1 + ndx):
                 R[p, q] = -R[p, q]
         for p in range(nu):
-            k[t, p] = R[p, 0]
             for q in range(ndx):
                 K[t, p, q] = R[p, 1 + q]
         for p in range(ndx):
-            a[t, p] = R[nu + p, 0]
             for q in range(ndx):
                 A[t, p, q] = R[nu + p, 1 + q]
         for i in range(nc):
-            s = chat[i]
             for q in range(ndx):
                 Xi[t, i, q] = Cx[t, i, q]
             for p in range(nw):
                 cip = Cw[i, p]
                 if cip != 0.0:
-                    s += cip * R[p, 0]
                     for q in range(ndx):
                         Xi[t, i, q] += cip * R[p, 1 + q]
-            xi[t, i] = mu * s
             for q in range(ndx):
                 Xi[t, i, q] *= mu
-        # value function of stage t
+        # value function of stage t: V_x (with k, a, ξ) from R[:, 0], V_xx from the gains' matrix part
+        _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, Mwx, mu, k, a, xi, Vx)
         for j in range(ndx):
-            Vx[j] = Qx[j]
             for l in range(ndx):
                 Vxx[j, l] = Ht[j, l]
         for r in range(nxr):
             i = xrows[r]
-            f = mu * chat[i]
             for j in range(ndx):
                 cij = Cx[t, i, j]
-                Vx[j] += f * cij
                 if cij != 0.0:
                     g = mu * cij
                     for l in range(ndx):
                         Vxx[j, l] += g * Cx[t, i, l]
         for p in range(nw):
-            f = R[p, 0]
             for j in range(ndx):
                 mpj = Mwx[p, j]
-                Vx[j] += mpj * f
                 if mpj != 0.0:
                     for l in range(ndx):
                         Vxx[j, l] += mpj * R[p, 1 + l]

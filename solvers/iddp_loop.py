@@ -102,7 +102,10 @@ class CFunctions:
 
     def pool(self, threads: int) -> tuple:
         """One set of pointer and work arrays per thread, as rows ``(argp, resp, iw, w)``: `_derivatives`
-        evaluates the stages on ``threads`` threads when it has more than one row (kept per count)."""
+        evaluates the stages on ``threads`` threads when it has more than one row (kept per count); one thread
+        is `buffers` itself."""
+        if threads == 1:
+            return tuple(b[None, :] for b in self.buffers)
         if threads not in self._pools:
             self._pools[threads] = tuple(np.zeros((threads, b.size), b.dtype) for b in self.buffers)
         return self._pools[threads]

@@ -51,7 +51,7 @@ def test_vector_pass_gives_the_full_pass_values(seed, mu):
     args = [d[k] for k in ("H", "lx", "lu", "c", "Cx", "Cu", "Cy", "hx", "hxx", "cT", "CT", "lams", "lam_k", "lamT",
                            "lamT_k")]
     rho = 1e-3
-    assert kernels.backward_pass_factors(*args, mu, rho, *step, Ls, Mwxs, True)
+    assert kernels.backward_pass_factors(*args, mu, rho, *step, Ls, Mwxs)
     # a correction: c + c(x + d), with an entry of c exactly zero
     c2, cT2 = d["c"] + rng.normal(size=d["c"].shape), d["cT"] + rng.normal(size=nT)
     c2[2, 3] = 0.0
