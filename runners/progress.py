@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -134,6 +135,13 @@ def progress_line(counts: dict[str, int], total: int | None, elapsed: float, las
 
 # -- files --------------------------------------------------------------------------------------------
 
+#: the job files this process has read: path -> ((inode, mtime, size), entry). Every finished job
+#: counts all the files, so without it a sweep of n runs parses n²/2 files (measured: 21 ms a job on
+#: average over the 400 runs of `peers`, and growing with the sweep); a rewritten file (the atomic
+#: rename gives it a new inode) is read again.
+_ENTRIES: dict[str, tuple[tuple[int, int, int], dict]] = {}
+
+
 def read_state(progress_dir: Path) -> tuple[dict | None, list[dict]]:
     """(meta, finished-job entries) of a sweep's ``.progress`` directory."""
     meta_path = progress_dir / META
@@ -142,11 +150,26 @@ def read_state(progress_dir: Path) -> tuple[dict | None, list[dict]]:
     except (OSError, json.JSONDecodeError):
         meta = None
     entries = []
-    for p in sorted(progress_dir.glob("job-*.json")):
+    try:
+        names = sorted(e.name for e in os.scandir(progress_dir)
+                       if e.name.startswith("job-") and e.name.endswith(".json"))
+    except OSError:
+        names = []
+    for name in names:
+        path = os.path.join(progress_dir, name)
         try:
-            entries.append(json.loads(p.read_text()))
-        except (OSError, json.JSONDecodeError):
+            st = os.stat(path)
+            signature = (st.st_ino, st.st_mtime_ns, st.st_size)
+            hit = _ENTRIES.get(path)
+            if hit is not None and hit[0] == signature:
+                entries.append(dict(hit[1]))  # a copy: the caller may change it
+                continue
+            with open(path) as f:
+                entry = json.loads(f.read())
+        except (OSError, json.JSONDecodeError):  # e.g. a file another process is writing: not cached
             continue
+        _ENTRIES[path] = (signature, entry)
+        entries.append(dict(entry))
     return meta, entries
 
 

@@ -38,7 +38,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from omegaconf import DictConfig, OmegaConf
 
-from runners import records, sweep_composition, targets
+from runners import hydra_state, records, sweep_composition, targets
 from runners.metrics import evaluate
 from runners.progress import REJECTED_FILE
 from runners.sweep_validation import covering_validation
@@ -377,7 +377,9 @@ def run_job(cfg: DictConfig) -> None:
     stops the other runs: a rejected job is listed and the sweep exits 2 at the end
     (runners/progress.py); an error record is a finished run."""
     # the next jobs of this (worker) process compose once per group choice (runners/sweep_composition.py)
+    # and restore Hydra's singletons without rescanning its plugins (runners/hydra_state.py)
     sweep_composition.install()
+    hydra_state.install()
     rejected = Path(HydraConfig.get().runtime.output_dir) / REJECTED_FILE
     rejected.unlink(missing_ok=True)  # a reused run directory: the verdict is this run's
     try:

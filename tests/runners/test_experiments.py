@@ -163,3 +163,12 @@ def test_progress_state_files(tmp_path: Path):
     (d / "job-000002.json").write_text("{half")  # a file being written by another process: skipped
     meta, entries = progress.read_state(d)
     assert meta["total"] == 3 and len(entries) == 1
+    # read again (from this process's cache of parsed files): the finished file now counts, a rewritten
+    # one is read anew, and changing a returned entry changes nothing for the next reader
+    progress.write_json_atomic(d / "job-000002.json", {"success": False, "status": "max_iter", "cached": False})
+    entries[0]["success"] = False
+    progress.write_json_atomic(d / "job-000001.json", {"success": True, "status": "converged", "cached": True})
+    meta, entries = progress.read_state(d)
+    assert [(e["status"], e["success"], e["cached"]) for e in entries] == [
+        ("converged", True, True), ("max_iter", False, False)]
+    assert progress.tally(progress.read_state(d)[1])["cached"] == 1
