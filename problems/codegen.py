@@ -23,7 +23,7 @@ a racing publisher replaces a library by identical bytes.
 
 A function too large for gcc's ``-O1`` in bounded time (`LARGE_FUNCTION`, Solo's exact stage
 derivatives) is built at `LARGE_FLAGS` first, so a first run waits for that build only; a detached
-background process then builds its `DEFAULT_FLAGS` library (`start_background_build`), which later
+background process then builds its `BACKGROUND_FLAGS` library (`start_background_build`), which later
 runs load instead. Both compile the same C without ``-ffast-math``, so they compute the same IEEE
 operations in the same order: the outputs, hence the iterates, are bit-equal (`tests/problems/
 test_codegen_cache.py`); only the speed differs. ``IDDP_BENCH_BACKGROUND_BUILDS=0`` turns the background
@@ -59,7 +59,14 @@ DEFAULT_FLAGS = "-O1"
 #: too (RK4's Gauss-Newton derivatives for DDP, 113 435 instructions), which runs faster there
 LARGE_FUNCTION = 200_000
 LARGE_FLAGS = "-O0"
-#: environment switch of the background `DEFAULT_FLAGS` build of a `LARGE_FUNCTION` ("1" on, "0" off)
+#: the flags of a `LARGE_FUNCTION`'s background build: off the first run's path, so the faster of -O1 and -O2.
+#: Solo-8's exact stage derivatives (measured 2026-12-22, gcc 12.2): 63 s to build at -O1, 85 s at -O2 (two builds
+#: side by side); bit-equal outputs at 30 random points; one call 137-143 µs at -O1, 116-125 µs at -O2, and IDDP
+#: on solo8_bowing 9.2-9.6 against 10.1-11.3 ms per iteration (medians of 7 solves, 3 interleaved process pairs).
+#: -O3 builds as long and runs no faster than -O2. Neither option lets gcc reassociate or contract (no
+#: -ffast-math, no FMA in the x86-64 baseline), so the operations and their order are those of -O0 and -O1.
+BACKGROUND_FLAGS = "-O2"
+#: environment switch of the background `BACKGROUND_FLAGS` build of a `LARGE_FUNCTION` ("1" on, "0" off)
 BACKGROUND_ENV = "IDDP_BENCH_BACKGROUND_BUILDS"
 #: the background builds this process started (`wait_background_builds` joins them)
 BACKGROUND_BUILDS: list[subprocess.Popen] = []
@@ -250,11 +257,11 @@ def flags_for(fn: ca.Function) -> str:
 def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: str | None = None) -> Path:
     """The verified shared library of ``fn`` (built unless cached); its symbol is ``fn.name()``.
     ``flags``: the compiler flags, by default `flags_for` ``fn``; for a function above `LARGE_FUNCTION`
-    that is its `DEFAULT_FLAGS` library when a background build made it, else its `LARGE_FLAGS` one
+    that is its `BACKGROUND_FLAGS` library when a background build made it, else its `LARGE_FLAGS` one
     (built now if need be), and a background build of the former is started (module docstring)."""
     cache = _cache(cache_dir)
     if flags is None and flags_for(fn) == LARGE_FLAGS:
-        fast = key_inputs(fn, DEFAULT_FLAGS)
+        fast = key_inputs(fn, BACKGROUND_FLAGS)
         if verify(_library(cache, fast), fast) is None:
             return _library(cache, fast)
         inputs = {**fast, "flags": LARGE_FLAGS}
@@ -267,13 +274,13 @@ def compiled_path(fn: ca.Function, cache_dir: str | Path | None = None, flags: s
     return _built([fn], _library(cache, inputs), inputs)
 
 
-#: the `LARGE_FLAGS` libraries `compiled_path` returned in this process, with where their `DEFAULT_FLAGS` library
+#: the `LARGE_FLAGS` libraries `compiled_path` returned in this process, with where their `BACKGROUND_FLAGS` library
 #: is (or will be, once a background build publishes it) and what it is built from
 _AWAITED: dict[Path, tuple[Path, dict]] = {}
 
 
 def faster_library(lib: Path) -> Path | None:
-    """The verified `DEFAULT_FLAGS` library of a function whose `LARGE_FLAGS` library ``lib`` `compiled_path`
+    """The verified `BACKGROUND_FLAGS` library of a function whose `LARGE_FLAGS` library ``lib`` `compiled_path`
     returned, once it is there; None for any other library, or while its build is not published."""
     target = _AWAITED.get(Path(lib))
     if target is None or verify(*target) is not None:
@@ -287,7 +294,7 @@ def awaits_faster(lib: Path) -> bool:
 
 
 def background_builds() -> bool:
-    """Whether a `LARGE_FUNCTION`'s `DEFAULT_FLAGS` library is built in the background (`BACKGROUND_ENV`)."""
+    """Whether a `LARGE_FUNCTION`'s `BACKGROUND_FLAGS` library is built in the background (`BACKGROUND_ENV`)."""
     value = os.environ.get(BACKGROUND_ENV, "1")
     if value not in ("0", "1"):
         raise ValueError(f"the environment variable {BACKGROUND_ENV} must be 0 or 1, got {value!r}")

@@ -212,19 +212,19 @@ def stage_derivatives(stage_outs: list[np.ndarray], terminal: np.ndarray, dims: 
 #: the one-stage derivative functions (compiled when the OCP is) of every OCP structure this process has
 #: built, by `OCP.structure_key`: a sweep worker derives, hashes and loads each structure once, not once
 #: per run (deriving and serializing the UR5's exact Hessian costs ~0.1-0.2 s a run); each entry is
-#: ``(stage, term, patterns, libraries, pending)``, ``pending`` the functions whose `-O1` library is still awaited
+#: ``(stage, term, patterns, libraries, pending)``, ``pending`` the functions whose background-built library is still awaited
 #: (`_load_published`)
 _ONE_STAGE: dict[tuple, tuple] = {}
 
 
 def forget_one_stage_functions() -> None:
     """Empty `_ONE_STAGE`: the next OCP of each structure derives its one-stage functions again and loads the
-    library `problems.codegen.compiled_path` then names (`make bench`, after a background `-O1` build)."""
+    library `problems.codegen.compiled_path` then names (`make bench`, after a background build)."""
     _ONE_STAGE.clear()
 
 
 def _load_published(key: tuple) -> None:
-    """Swap a `_ONE_STAGE` entry's `-O0` library for its `-O1` one once a background build has published it, so
+    """Swap a `_ONE_STAGE` entry's `-O0` library for its `-O2` one (`codegen.BACKGROUND_FLAGS`) once a background build has published it, so
     that a long-lived process (a sweep worker) does not keep the slower library for all its runs. Both libraries
     compile the same C without fast-math: bit-equal outputs, the same iterates."""
     stage, term, patterns, libraries, pending = _ONE_STAGE[key]
@@ -236,7 +236,7 @@ def _load_published(key: tuple) -> None:
         stage, term = (fn if f.name() == name else f for f in (stage, term))
         libraries = {**libraries, name: lib}
         pending = tuple(k for k in pending if k != name)
-        print(f"[codegen] {name}: loaded the {codegen.DEFAULT_FLAGS} library (built in the background) -> {lib}",
+        print(f"[codegen] {name}: loaded the {codegen.BACKGROUND_FLAGS} library (built in the background) -> {lib}",
               file=sys.stderr, flush=True)
     _ONE_STAGE[key] = (stage, term, patterns, libraries, pending)
 
@@ -303,7 +303,7 @@ class BatchedDerivatives:
             if key not in _ONE_STAGE:
                 stage, term = (ocp.maybe_compiled(f) for f in self.symbolic(exact))
                 libraries = {f.name(): ocp.libraries[f.name()] for f in (stage, term) if f.name() in ocp.libraries}
-                # the large functions this process holds at -O0 while their -O1 library is awaited
+                # the large functions this process holds at -O0 while their -O2 library is awaited
                 pending = tuple(k for k, lib in libraries.items() if codegen.awaits_faster(lib))
                 _ONE_STAGE[key] = (stage, term, self.patterns[exact], libraries, pending)
             else:

@@ -7,7 +7,7 @@ import pytest
 
 from problems.robot import Robot
 
-# no background compiler runs (problems/codegen.py: the -O1 build of a large function) competes with the tests
+# no background compiler runs (problems/codegen.py: the -O2 build of a large function) competes with the tests
 # for the cores; the tests that exercise it set the variable themselves
 os.environ.setdefault("IDDP_BENCH_BACKGROUND_BUILDS", "0")
 

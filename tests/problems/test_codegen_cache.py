@@ -162,7 +162,7 @@ def nonlinear() -> ca.Function:
 
 
 def test_a_large_function_is_built_at_large_flags_then_its_fast_library_in_the_background(tmp_path, monkeypatch):
-    """Above LARGE_FUNCTION: the first call builds the LARGE_FLAGS library and starts the DEFAULT_FLAGS build in a
+    """Above LARGE_FUNCTION: the first call builds the LARGE_FLAGS library and starts the BACKGROUND_FLAGS build in a
     detached process; once it has published, the next call returns that library. Both compute bit-equal outputs
     (the same IEEE operations in the same order; no -ffast-math), so switching changes no iterate."""
     fn = nonlinear()
@@ -174,7 +174,7 @@ def test_a_large_function_is_built_at_large_flags_then_its_fast_library_in_the_b
     codegen.wait_background_builds()
     second = codegen.compiled_path(fn, tmp_path)
     assert second != first and not codegen.BACKGROUND_BUILDS  # loaded, nothing more to build
-    assert json.loads(codegen.sidecar_path(second).read_text())["inputs"]["flags"] == codegen.DEFAULT_FLAGS
+    assert json.loads(codegen.sidecar_path(second).read_text())["inputs"]["flags"] == codegen.BACKGROUND_FLAGS
     assert not list(tmp_path.glob(".*.job*"))  # the background process removed its job files
     rng = np.random.default_rng(3)
     slow, fast = codegen._load("g", first), codegen._load("g", second)

@@ -50,7 +50,7 @@ def _flags(lib) -> str:
 
 def test_a_process_holding_the_large_flags_library_loads_the_fast_one_once_published(tmp_path, monkeypatch, capsys):
     """A structure whose stage derivatives are above `LARGE_FUNCTION` is served at `LARGE_FLAGS` first; once the
-    background build has published the `DEFAULT_FLAGS` library, the next OCP of that structure in the same process
+    background build has published the `BACKGROUND_FLAGS` library, the next OCP of that structure in the same process
     (a sweep worker's next run) gets it, with bit-equal outputs."""
     monkeypatch.setenv(codegen.BACKGROUND_ENV, "1")
     first = transcribe(ur5_waypoints.build(seed=2), SemiImplicitEuler(), 0.1, compile=True, cache_dir=str(tmp_path))
@@ -62,8 +62,8 @@ def test_a_process_holding_the_large_flags_library_loads_the_fast_one_once_publi
     codegen.wait_background_builds()
     second = transcribe(ur5_waypoints.build(seed=4), SemiImplicitEuler(), 0.05, compile=True, cache_dir=str(tmp_path))
     fast, _ = second.batched_derivatives.one_stage(True)
-    assert fast is not slow and _flags(second.libraries[name]) == codegen.DEFAULT_FLAGS
-    assert "loaded the -O1 library" in capsys.readouterr().err
+    assert fast is not slow and _flags(second.libraries[name]) == codegen.BACKGROUND_FLAGS
+    assert f"loaded the {codegen.BACKGROUND_FLAGS} library" in capsys.readouterr().err
     rng = np.random.default_rng(1)
     sp = second.space
     for t in (0, 3):
