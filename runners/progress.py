@@ -205,6 +205,7 @@ class SweepProgress(Callback):
         progress_dir.mkdir(parents=True, exist_ok=True)
         for old in progress_dir.glob("job-*.json"):  # a reused sweep dir starts from zero
             old.unlink()
+            _ENTRIES.pop(str(old), None)
         params = config.hydra.sweeper.get("params")
         params = OmegaConf.to_container(params, resolve=False) if OmegaConf.is_config(params) else dict(params or {})
         sweeper = str(config.hydra.sweeper.get("_target_", ""))
