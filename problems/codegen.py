@@ -61,7 +61,8 @@ LARGE_FUNCTION = 200_000
 LARGE_FLAGS = "-O0"
 #: the flags of a `LARGE_FUNCTION`'s background build: off the first run's path, so the faster of -O1 and -O2.
 #: Solo-8's exact stage derivatives (measured 2026-12-22, gcc 12.2): 63 s to build at -O1, 85 s at -O2 (two builds
-#: side by side); bit-equal outputs at 30 random points; one call 137-143 µs at -O1, 116-125 µs at -O2, and IDDP
+#: side by side); the -O0, -O1 and -O2 libraries (Solo-12's -O0 and -O2) bit-equal at 100 random points; one call
+#: 137-143 µs at -O1, 116-125 µs at -O2, and IDDP
 #: on solo8_bowing 9.2-9.6 against 10.1-11.3 ms per iteration (medians of 7 solves, 3 interleaved process pairs).
 #: -O3 builds as long and runs no faster than -O2. Neither option lets gcc reassociate or contract (no
 #: -ffast-math, no FMA in the x86-64 baseline), so the operations and their order are those of -O0 and -O1.

@@ -212,8 +212,8 @@ def stage_derivatives(stage_outs: list[np.ndarray], terminal: np.ndarray, dims: 
 #: the one-stage derivative functions (compiled when the OCP is) of every OCP structure this process has
 #: built, by `OCP.structure_key`: a sweep worker derives, hashes and loads each structure once, not once
 #: per run (deriving and serializing the UR5's exact Hessian costs ~0.1-0.2 s a run); each entry is
-#: ``(stage, term, patterns, libraries, pending)``, ``pending`` the functions whose background-built library is still awaited
-#: (`_load_published`)
+#: ``(stage, term, patterns, libraries, pending)``, ``pending`` the functions whose background-built library is
+#: still awaited (`_load_published`)
 _ONE_STAGE: dict[tuple, tuple] = {}
 
 
@@ -224,8 +224,8 @@ def forget_one_stage_functions() -> None:
 
 
 def _load_published(key: tuple) -> None:
-    """Swap a `_ONE_STAGE` entry's `-O0` library for its `-O2` one (`codegen.BACKGROUND_FLAGS`) once a background build has published it, so
-    that a long-lived process (a sweep worker) does not keep the slower library for all its runs. Both libraries
+    """Swap a `_ONE_STAGE` entry's `-O0` library for its `-O2` one (`codegen.BACKGROUND_FLAGS`) once a background
+    build has published it, so that a long-lived process (a sweep worker) does not keep the slower library for all its runs. Both libraries
     compile the same C without fast-math: bit-equal outputs, the same iterates."""
     stage, term, patterns, libraries, pending = _ONE_STAGE[key]
     for name in pending:

@@ -330,12 +330,17 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
         verdict = "linear" if abs(slope - 1.0) <= 0.1 else "NOT linear"
         lines.append(f"slope {lab}: {slope:.3f} (all N), {loglog_slope(pts, 100):.3f} (N >= 100): {verdict}")
     if solo:
+        from problems import codegen
+
+        large = f"{codegen.LARGE_FUNCTION:_}".replace("_", " ")
         lines += ["", "## Solo tasks (IDDP, constrained variational integrator)", "",
-                  "Compiled (the default: C at `-O1`; a function above 200 000 instructions is built at `-O0` "
-                  "first and at `-O2` by a background process, whose library later runs load: same outputs, "
+                  f"Compiled (the default: C at `{codegen.DEFAULT_FLAGS}`; a function above {large} instructions is "
+                  f"built at `{codegen.LARGE_FLAGS}` first and at `{codegen.BACKGROUND_FLAGS}` by a background process, "
+                  "whose library later runs load: same outputs, "
                   "`problems/codegen.py`) and in CasADi's virtual machine (`compile: false`). Build: the first "
                   "run's code generation and compilation (0 when this machine's cache had the libraries); "
-                  "background: the wait for the `-O2` build that run started, before the timed runs. Neither is "
+                  f"background: the wait for the `{codegen.BACKGROUND_FLAGS}` build that run started, before the "
+                  "timed runs. Neither is "
                   "part of the solve time. Threads: the compiled loop's stage derivatives on that many threads "
                   "(`solver.threads`; the same iterates); the time per iteration is the median of the timed runs "
                   "(their spread in the last column).", "",
@@ -455,7 +460,7 @@ def solo_rows(s: dict, log) -> list[dict]:
         measure(solvers[counts[0]], spec, integrator, s["dt"])  # builds (or loads) the libraries: untimed
         build_s = sum(codegen.COMPILE_LOG.values()) - built
         background_s = 0.0
-        if codegen.BACKGROUND_BUILDS:  # a large function's -O2 library (same outputs): wait, then load it
+        if codegen.BACKGROUND_BUILDS:  # a large function's BACKGROUND_FLAGS library (same outputs): wait, then load it
             t0 = time.perf_counter()
             codegen.wait_background_builds()
             background_s = time.perf_counter() - t0
@@ -475,7 +480,7 @@ def solo_rows(s: dict, log) -> list[dict]:
                         "per_iter_runs_s": [r["per_iter_s"] for r in runs[n]]})
             log(f"solo {s['problem']} ({solo_path(out[-1])}): {m['status']} in {m['iterations']} iterations, "
                 f"{m['per_iter_s'] * 1e3:.1f} ms per iteration (median of {repeats}), build {build_s:.1f} s"
-                + (f", then {background_s:.1f} s waiting for the background -O2 build" if background_s else ""))
+                + (f", then {background_s:.1f} s waiting for the background {codegen.BACKGROUND_FLAGS} build" if background_s else ""))
     return out
 
 

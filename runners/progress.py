@@ -150,13 +150,7 @@ def read_state(progress_dir: Path) -> tuple[dict | None, list[dict]]:
     except (OSError, json.JSONDecodeError):
         meta = None
     entries = []
-    try:
-        names = sorted(e.name for e in os.scandir(progress_dir)
-                       if e.name.startswith("job-") and e.name.endswith(".json"))
-    except OSError:
-        names = []
-    for name in names:
-        path = os.path.join(progress_dir, name)
+    for path in _job_files(progress_dir):
         try:
             st = os.stat(path)
             signature = (st.st_ino, st.st_mtime_ns, st.st_size)
@@ -171,6 +165,15 @@ def read_state(progress_dir: Path) -> tuple[dict | None, list[dict]]:
         _ENTRIES[path] = (signature, entry)
         entries.append(dict(entry))
     return meta, entries
+
+
+def _job_files(progress_dir: Path) -> list[str]:
+    """The finished-job files of a ``.progress`` directory (``job-<num>.json``), in job order."""
+    try:
+        names = sorted(e.name for e in os.scandir(progress_dir) if e.name.startswith("job-") and e.name.endswith(".json"))
+    except OSError:
+        return []
+    return [os.path.join(progress_dir, name) for name in names]
 
 
 def _record_state(output_dir: Path, job_start: float, records_dir: Path | None) -> dict:
@@ -203,9 +206,9 @@ class SweepProgress(Callback):
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         progress_dir = Path(str(config.hydra.sweep.dir)) / PROGRESS_DIR
         progress_dir.mkdir(parents=True, exist_ok=True)
-        for old in progress_dir.glob("job-*.json"):  # a reused sweep dir starts from zero
-            old.unlink()
-            _ENTRIES.pop(str(old), None)
+        for old in _job_files(progress_dir):  # a reused sweep dir starts from zero
+            os.unlink(old)
+            _ENTRIES.pop(old, None)
         params = config.hydra.sweeper.get("params")
         params = OmegaConf.to_container(params, resolve=False) if OmegaConf.is_config(params) else dict(params or {})
         sweeper = str(config.hydra.sweeper.get("_target_", ""))
