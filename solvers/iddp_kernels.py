@@ -16,7 +16,12 @@ from numba import njit
 
 @njit(cache=True, fastmath=False)
 def cholesky_inplace(M, n):
-    """Lower Cholesky factor in the lower triangle of M; False when M is not positive definite."""
+    """Lower Cholesky factor in the lower triangle of M; False when M is not positive definite.
+
+    Column j's entries below the diagonal are computed four rows at a time: each entry is still its own
+    ``M[i, j] − Σ_p M[i, p] M[j, p]`` in ascending p, divided by the diagonal (the same value bit for bit as
+    one row at a time), but the four running sums are independent, so they overlap instead of waiting on one
+    another's additions (about 1.5x faster on 48 x 48)."""
     for j in range(n):
         s = M[j, j]
         for p in range(j):
@@ -25,17 +30,63 @@ def cholesky_inplace(M, n):
             return False
         d = np.sqrt(s)
         M[j, j] = d
-        for i in range(j + 1, n):
+        i = j + 1
+        while i + 3 < n:
+            s0, s1, s2, s3 = M[i, j], M[i + 1, j], M[i + 2, j], M[i + 3, j]
+            for p in range(j):
+                m = M[j, p]
+                s0 -= M[i, p] * m
+                s1 -= M[i + 1, p] * m
+                s2 -= M[i + 2, p] * m
+                s3 -= M[i + 3, p] * m
+            M[i, j] = s0 / d
+            M[i + 1, j] = s1 / d
+            M[i + 2, j] = s2 / d
+            M[i + 3, j] = s3 / d
+            i += 4
+        while i < n:
             s = M[i, j]
             for p in range(j):
                 s -= M[i, p] * M[j, p]
             M[i, j] = s / d
+            i += 1
     return True
 
 
+#: the system size from which `cho_solve_rows` subtracts four rows per pass (measured: faster on Solo's 48 and 60,
+#: slower on the UR5's 18)
+BLOCKED_SOLVE = 32
+
+
 @njit(cache=True, fastmath=False)
-def cho_solve_inplace(L, B, n, m):
-    """Solve (L Lᵀ) X = B in place for the m columns of B (row operations: contiguous)."""
+def add_rows(D, i, S, ps, fs, k, m, s0):
+    """``D[i, :m] += Σⱼ fs[j] S[ps[j], s0:s0 + m]`` for j = 0, …, k − 1, in that order for every entry.
+
+    Four source rows per pass over the destination row: each entry receives the same products in the same
+    order as with one row per pass (the same value bit for bit), but is loaded and stored a quarter as often.
+    The row loops of the backward pass are written with it."""
+    j = 0
+    while j + 3 < k:
+        p0, p1, p2, p3 = ps[j], ps[j + 1], ps[j + 2], ps[j + 3]
+        f0, f1, f2, f3 = fs[j], fs[j + 1], fs[j + 2], fs[j + 3]
+        for col in range(m):
+            d = D[i, col]
+            d += f0 * S[p0, s0 + col]
+            d += f1 * S[p1, s0 + col]
+            d += f2 * S[p2, s0 + col]
+            d += f3 * S[p3, s0 + col]
+            D[i, col] = d
+        j += 4
+    while j < k:
+        p0, f0 = ps[j], fs[j]
+        for col in range(m):
+            D[i, col] += f0 * S[p0, s0 + col]
+        j += 1
+
+
+@njit(cache=True, fastmath=False)
+def _cho_solve_rowwise(L, B, n, m):
+    """(L Lᵀ) X = B in place, one row of B subtracted per pass (structural zeros of L skipped)."""
     for i in range(n):
         for p in range(i):
             f = L[i, p]
@@ -51,6 +102,51 @@ def cho_solve_inplace(L, B, n, m):
             if f != 0.0:
                 for col in range(m):
                     B[i, col] -= f * B[p, col]
+        d = 1.0 / L[i, i]
+        for col in range(m):
+            B[i, col] *= d
+
+
+@njit(cache=True, fastmath=False)
+def cho_solve_inplace(L, B, n, m):
+    """Solve (L Lᵀ) X = B in place for the m columns of B (row operations: contiguous; structural zeros of L
+    skipped); `cho_solve_rows`, with its workspace allocated here when it needs one."""
+    if n < BLOCKED_SOLVE:
+        _cho_solve_rowwise(L, B, n, m)
+    else:
+        cho_solve_rows(L, B, n, m, np.empty(n, np.int64), np.empty(n))
+
+
+@njit(cache=True, fastmath=False)
+def cho_solve_rows(L, B, n, m, ps, fs):
+    """`cho_solve_inplace` with its workspace (``ps``, ``fs``: n entries each) given. From `BLOCKED_SOLVE` rows on,
+    four rows of B are subtracted per pass (`add_rows`; ``b − l x`` computed as ``b + (−l) x``, the same value:
+    negation is exact); below, where gathering the nonzeros costs more than it saves, one at a time
+    (`_cho_solve_rowwise`). Both give the same values bit for bit."""
+    if n < BLOCKED_SOLVE:
+        _cho_solve_rowwise(L, B, n, m)
+        return
+    for i in range(n):
+        k = 0
+        for p in range(i):
+            f = L[i, p]
+            if f != 0.0:
+                ps[k] = p
+                fs[k] = -f
+                k += 1
+        add_rows(B, i, B, ps, fs, k, m, 0)
+        d = 1.0 / L[i, i]
+        for col in range(m):
+            B[i, col] *= d
+    for i in range(n - 1, -1, -1):
+        k = 0
+        for p in range(i + 1, n):
+            f = L[p, i]
+            if f != 0.0:
+                ps[k] = p
+                fs[k] = -f
+                k += 1
+        add_rows(B, i, B, ps, fs, k, m, 0)
         d = 1.0 / L[i, i]
         for col in range(m):
             B[i, col] *= d
@@ -86,28 +182,31 @@ def _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx
     nxr = 0
     for i in range(nc):
         chat[i] = c[t, i] - (lams[t, i] - lam_k[t, i]) / mu
-        nz = False
+        # copies, then counts of nonzeros: no branch inside the loops
+        nz = 0
         for j in range(nu):
             Cw[i, j] = Cu[t, i, j]
-            nz = nz or Cu[t, i, j] != 0.0
         for j in range(ndx):
             Cw[i, nu + j] = Cy[t, i, j]
-            nz = nz or Cy[t, i, j] != 0.0
+        for j in range(nu + ndx):
+            nz += Cw[i, j] != 0.0
         if nz:
             rows[nr] = i
             nr += 1
-        nzx = False
+        nzx = 0
         for j in range(ndx):
-            nzx = nzx or Cx[t, i, j] != 0.0
+            nzx += Cx[t, i, j] != 0.0
         if nzx:
             xrows[nxr] = i
             nxr += 1
+    # Q_x row by row: each entry's sum keeps its order (ascending rows), the inner loop runs over contiguous j
     for j in range(ndx):
-        s = lx[t, j]
-        for r in range(nxr):
-            i = xrows[r]
-            s += Cx[t, i, j] * lams[t, i]
-        Qx[j] = s
+        Qx[j] = lx[t, j]
+    for r in range(nxr):
+        i = xrows[r]
+        li = lams[t, i]
+        for j in range(ndx):
+            Qx[j] += Cx[t, i, j] * li
     return nr, nxr
 
 
@@ -137,13 +236,33 @@ def _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, Mwx, mu, k, a, xi, V
         k[t, p] = R[p, 0]
     for p in range(ndx):
         a[t, p] = R[nu + p, 0]
-    for i in range(nc):
+    i = 0
+    while i + 3 < nc:  # four rows at a time: independent sums, each in ascending p (as one row at a time)
+        s0, s1, s2, s3 = chat[i], chat[i + 1], chat[i + 2], chat[i + 3]
+        for p in range(nw):
+            r = R[p, 0]
+            c0, c1, c2, c3 = Cw[i, p], Cw[i + 1, p], Cw[i + 2, p], Cw[i + 3, p]
+            if c0 != 0.0:
+                s0 += c0 * r
+            if c1 != 0.0:
+                s1 += c1 * r
+            if c2 != 0.0:
+                s2 += c2 * r
+            if c3 != 0.0:
+                s3 += c3 * r
+        xi[t, i] = mu * s0
+        xi[t, i + 1] = mu * s1
+        xi[t, i + 2] = mu * s2
+        xi[t, i + 3] = mu * s3
+        i += 4
+    while i < nc:
         s = chat[i]
         for p in range(nw):
             cip = Cw[i, p]
             if cip != 0.0:
                 s += cip * R[p, 0]
         xi[t, i] = mu * s
+        i += 1
     for j in range(ndx):
         Vx[j] = Qx[j]
     for r in range(nxr):
@@ -163,7 +282,7 @@ def backward_vector_pass(lx, lu, c, Cx, Cu, Cy, hx, cT, CT, lams, lam_k, lamT, l
     `backward_pass_factors` call that kept its stage factors (same H, C, λ, λᵏ, μ, ρ; a second-order correction
     changes c only): those factors ``Ls`` and M_wx ``Mwxs`` are reused, K, A, Ξ and Ξ_N are that call's. The right-hand
     side, the solve of its column and the vector gains are the full pass's operations in its order (`_stage_rhs`,
-    `cho_solve_inplace`, `_stage_vector_gains`), so every entry is the full pass's value bit for bit."""
+    `cho_solve_rows`, `_stage_vector_gains`), so every entry is the full pass's value bit for bit."""
     N, nc, ndx = Cx.shape
     nw = Cu.shape[2] + ndx
     Vx = np.empty(ndx)
@@ -174,10 +293,11 @@ def backward_vector_pass(lx, lu, c, Cx, Cu, Cy, hx, cT, CT, lams, lam_k, lamT, l
     Qx = np.empty(ndx)
     rows = np.empty(nc, np.int64)
     xrows = np.empty(nc, np.int64)
+    ps, fs = np.empty(nw, np.int64), np.empty(nw)
     for t in range(N - 1, -1, -1):
         nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx)
         _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, R)
-        cho_solve_inplace(Ls[t], R, nw, 1)
+        cho_solve_rows(Ls[t], R, nw, 1, ps, fs)
         for p in range(nw):
             R[p, 0] = -R[p, 0]
         _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, Mwxs[t], mu, k, a, xi, Vx)
@@ -222,6 +342,8 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
     Qx = np.empty(ndx)
     rows = np.empty(nc, np.int64)  # constraint rows with a nonzero (u, y) part at this stage
     xrows = np.empty(nc, np.int64)  # rows with a nonzero x part
+    ps = np.empty(nw, np.int64)  # the workspace of `cho_solve_rows`
+    fs = np.empty(nw)
     for t in range(N - 1, -1, -1):
         Ht = H[t]
         M = Ls[t if keep else 0]
@@ -254,7 +376,7 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
                 R[p, 1 + q] = Mwx[p, q]
         if not cholesky_inplace(M, nw):
             return False
-        cho_solve_inplace(M, R, nw, 1 + ndx)
+        cho_solve_rows(M, R, nw, 1 + ndx, ps, fs)
         for p in range(nw):
             for q in range(1 + ndx):
                 R[p, q] = -R[p, q]
