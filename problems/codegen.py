@@ -128,6 +128,15 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def build_seconds(lib: Path) -> float | None:
+    """How long the build of ``lib`` took, from its sidecar (None for a sidecar without it)."""
+    try:
+        value = json.loads(sidecar_path(lib).read_text()).get("build_s")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return float(value) if isinstance(value, (int, float)) else None
+
+
 def verify(lib: Path, inputs: dict) -> str | None:
     """``None`` if ``lib`` may be loaded, else why not (no sidecar, other inputs, hash mismatch)."""
     side = sidecar_path(lib)
@@ -175,6 +184,12 @@ def _write_atomic(path: Path, data: bytes) -> None:
 def _build(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ...] = ()) -> None:
     """Generate C for ``fns`` (one library), compile, publish the ``.so`` and then its sidecar (each atomically)."""
     t0 = time.perf_counter()
+    _make(fns, lib, inputs, links)
+    _publish(lib, inputs, t0)
+
+
+def _make(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ...] = ()) -> None:
+    """Generate C for ``fns`` (one library), compile and publish the ``.so`` (atomically), without its sidecar."""
     with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
         src = lib.with_suffix(".c").name
         gen = ca.CodeGenerator(src, {"with_header": False})
@@ -182,13 +197,17 @@ def _build(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ..
             gen.add(fn)
         gen.generate(tmp + os.sep)
         _compile(src, lib.name, str(inputs["flags"]), cwd=tmp, links=links)
-        out = Path(tmp) / lib.name
-        digest = _sha256(out)
-        os.replace(out, lib)  # the temporary directory is in the cache directory: same file system
-    sidecar = {"inputs": inputs, "sha256": digest, "built": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        os.replace(Path(tmp) / lib.name, lib)  # the temporary directory is in the cache directory: same file system
+
+
+def _publish(lib: Path, inputs: dict, t0: float) -> None:
+    """Write the sidecar of the library just built at ``lib`` (atomically) and log its build time."""
+    digest = _sha256(lib)
+    elapsed = time.perf_counter() - t0
+    sidecar = {"inputs": inputs, "sha256": digest, "built": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+               "build_s": round(elapsed, 2)}
     _write_atomic(sidecar_path(lib), (json.dumps(sidecar, indent=1, sort_keys=True) + "\n").encode())
     name = lib.name.rsplit("_", 1)[0]
-    elapsed = time.perf_counter() - t0
     COMPILE_LOG[name] = COMPILE_LOG.get(name, 0.0) + elapsed
     # a first build is what makes a first run slow: say so (later runs load the cached library)
     print(f"[codegen] built {name} ({inputs['flags']}) in {elapsed:.1f} s -> {lib.parent}", file=sys.stderr, flush=True)
@@ -220,6 +239,12 @@ def exclusive(lock: Path):
 
 def _built(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ...] = ()) -> Path:
     """``lib``, verified against ``inputs``, built first unless a verified copy is cached."""
+    return built_with(lambda: _make(fns, lib, inputs, links), lib, inputs)
+
+
+def built_with(make, lib: Path, inputs: dict) -> Path:
+    """``lib``, verified against ``inputs``, built first by ``make()`` (which writes the ``.so`` at ``lib``
+    atomically; the sidecar is written here) unless a verified copy is cached; under the library's lock."""
     why = verify(lib, inputs)
     if why is None:
         return lib
@@ -231,7 +256,9 @@ def _built(fns: list[ca.Function], lib: Path, inputs: dict, links: tuple[str, ..
         for _ in range(2):
             if why is None:
                 return lib
-            _build(fns, lib, inputs, links)
+            t0 = time.perf_counter()
+            make()
+            _publish(lib, inputs, t0)
             why = verify(lib, inputs)
     raise RuntimeError(f"the library {lib} just built does not verify ({why})")
 
@@ -315,11 +342,14 @@ def _lock_is_held(lock: Path) -> bool:
     return False
 
 
-def start_background_build(fn: ca.Function, lib: Path, inputs: dict) -> subprocess.Popen | None:
+def start_background_build(fn: ca.Function, lib: Path, inputs: dict,
+                           module: str = "problems.codegen") -> subprocess.Popen | None:
     """Build ``lib`` (``fn`` with ``inputs``, verified and published as `_built` does) in a detached process
     at low priority, unless a build of it is under way; None when none was started. The process outlives
     this one: a sweep worker that exits does not cancel it, and the next run to load ``fn`` finds the
-    library or, while the build still runs, uses the other one."""
+    library or, while the build still runs, uses the other one. ``module``: the module whose ``__main__``
+    builds it (`run_background_job` with its builder): this one (CasADi's C at ``inputs["flags"]``) or
+    `problems.lanes`."""
     BACKGROUND_BUILDS[:] = [p for p in BACKGROUND_BUILDS if p.poll() is None or p.returncode != 0]  # reap the done
     if _lock_is_held(lock_path(lib.parent, lib.stem)):
         return None
@@ -329,11 +359,11 @@ def start_background_build(fn: ca.Function, lib: Path, inputs: dict) -> subproce
     Path(job + ".json").write_text(json.dumps({"lib": str(lib), "inputs": inputs}))
     log = lock_path(lib.parent, lib.stem).with_suffix(".log")
     with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "problems.codegen", job], stdout=out, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen([sys.executable, "-m", module, job], stdout=out, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True,
                                 cwd=str(Path(__file__).resolve().parent.parent), preexec_fn=lambda: os.nice(10))
     BACKGROUND_BUILDS.append(proc)
-    print(f"[codegen] building {fn.name()} ({inputs['flags']}) in the background (pid {proc.pid}, log {log}); "
+    print(f"[codegen] building {inputs['name']} ({inputs['flags']}) in the background (pid {proc.pid}, log {log}); "
           f"later runs load it: same outputs, faster", file=sys.stderr, flush=True)
     return proc
 
@@ -347,12 +377,14 @@ def wait_background_builds() -> None:
                                f"with exit code {proc.returncode}")
 
 
-def _background_main(job: str) -> int:
-    """The background process: load the saved function, build and publish its library, clean up."""
+def run_background_job(job: str, make) -> int:
+    """The background process (`start_background_build`): load the saved function, build its library with
+    ``make(fn, lib, inputs)`` (which writes the ``.so``), publish it as `built_with` does, clean up."""
     try:
         spec = json.loads(Path(job + ".json").read_text())
         fn = ca.Function.load(job)
-        _built([fn], Path(spec["lib"]), spec["inputs"])
+        lib = Path(spec["lib"])
+        built_with(lambda: make(fn, lib, spec["inputs"]), lib, spec["inputs"])
     finally:
         for f in (job, job + ".json"):
             if os.path.exists(f):
@@ -385,4 +417,4 @@ def compiled_library(name: str, make, identity: str, links: dict[str, Path] | No
 
 
 if __name__ == "__main__":  # the background build (`start_background_build`)
-    sys.exit(_background_main(sys.argv[1]))
+    sys.exit(run_background_job(sys.argv[1], lambda fn, lib, inputs: _make([fn], lib, inputs)))

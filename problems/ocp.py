@@ -20,12 +20,13 @@ import hashlib
 import sys
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from problems.buffered import BufferedFunction
-from problems import codegen
+from problems import codegen, lanes
 from problems.state_space import StateSpace
 
 
@@ -217,10 +218,16 @@ def stage_derivatives(stage_outs: list[np.ndarray], terminal: np.ndarray, dims: 
 _ONE_STAGE: dict[tuple, tuple] = {}
 
 
+#: the lanes library (`problems.lanes.stage_library`) of each `_ONE_STAGE` entry's stage derivative function, by the
+#: same key: ``(library or None, its key inputs or None)``
+_LANES: dict[tuple, tuple] = {}
+
+
 def forget_one_stage_functions() -> None:
     """Empty `_ONE_STAGE`: the next OCP of each structure derives its one-stage functions again and loads the
     library `problems.codegen.compiled_path` then names (`make bench`, after a background build)."""
     _ONE_STAGE.clear()
+    _LANES.clear()
 
 
 def _load_published(key: tuple) -> None:
@@ -253,6 +260,7 @@ class BatchedDerivatives:
         #: structural sparsity of (C_z, H, C_N, h_xx) before densifying, per Hessian variant (set by `one_stage`)
         self.patterns: dict[bool, tuple[ca.Sparsity, ...]] = {}
         self.P, self.pT = ocp.stage_params, ocp.terminal_params
+        self._lanes_key: dict[bool, tuple] = {}
 
     @cached_property
     def _sym(self) -> dict:
@@ -301,17 +309,38 @@ class BatchedDerivatives:
             ocp = self.ocp
             key = (bool(exact), ocp.compile, ocp.cache_dir, ocp.structure_key)
             if key not in _ONE_STAGE:
-                stage, term = (ocp.maybe_compiled(f) for f in self.symbolic(exact))
+                symbolic = self.symbolic(exact)
+                # the lanes library first: a large function's background build of it then starts before the
+                # scalar library's build (it is what the compiled loop runs)
+                lib, inputs = lanes.stage_library(symbolic[0], ocp.cache_dir) if ocp.compile else (None, None)
+                stage, term = (ocp.maybe_compiled(f) for f in symbolic)
                 libraries = {f.name(): ocp.libraries[f.name()] for f in (stage, term) if f.name() in ocp.libraries}
                 # the large functions this process holds at -O0 while their -O2 library is awaited
                 pending = tuple(k for k, lib in libraries.items() if codegen.awaits_faster(lib))
                 _ONE_STAGE[key] = (stage, term, self.patterns[exact], libraries, pending)
+                _LANES[key] = (lib, inputs, lanes.work_size(symbolic[0]))
             else:
                 _load_published(key)
             stage, term, self.patterns[exact], libraries, _ = _ONE_STAGE[key]
+            self._lanes_key[exact] = key
             ocp.libraries.update(libraries)
             self._compiled[exact] = (stage, term)
         return self._compiled[exact]
+
+    def lanes_library(self, exact: bool) -> tuple[Path, int] | None:
+        """``(library, work size)`` of the lanes form (`problems.lanes`: four stages per operation, the same
+        outputs) of the compiled one-stage derivative function, when there is one: built with it, or published
+        since by a background build; None otherwise (``compile: false``, lanes off, or not yet built)."""
+        self.one_stage(exact)
+        key = self._lanes_key[exact]
+        lib, inputs, work = _LANES.get(key, (None, None, 0))
+        if lib is None and inputs is not None:
+            lib = lanes.published(inputs, self.ocp.cache_dir)
+            if lib is not None:
+                _LANES[key] = (lib, inputs, work)
+                print(f"[lanes] {inputs['name']}: loaded the library built in the background -> {lib}",
+                      file=sys.stderr, flush=True)
+        return None if lib is None else (lib, work)
 
     def _functions(self, exact: bool):
         if exact not in self._ready:

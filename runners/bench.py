@@ -330,28 +330,34 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
         verdict = "linear" if abs(slope - 1.0) <= 0.1 else "NOT linear"
         lines.append(f"slope {lab}: {slope:.3f} (all N), {loglog_slope(pts, 100):.3f} (N >= 100): {verdict}")
     if solo:
-        from problems import codegen
+        from problems import codegen, lanes as lanes_module
 
         large = f"{codegen.LARGE_FUNCTION:_}".replace("_", " ")
         lines += ["", "## Solo tasks (IDDP, constrained variational integrator)", "",
                   f"Compiled (the default: C at `{codegen.DEFAULT_FLAGS}`; a function above {large} instructions is "
                   f"built at `{codegen.LARGE_FLAGS}` first and at `{codegen.BACKGROUND_FLAGS}` by a background process, "
                   "whose library later runs load: same outputs, "
-                  "`problems/codegen.py`) and in CasADi's virtual machine (`compile: false`). Build: the first "
+                  "`problems/codegen.py`; the compiled loop evaluates the stage derivatives "
+                  f"{lanes_module.LANES} stages per vector operation with their lanes library, "
+                  f"`{lanes_module.OPT_FLAGS}`, built by a background process for a function that size: same outputs, "
+                  "`problems/lanes.py`) and in CasADi's virtual machine (`compile: false`). Build: the first "
                   "run's code generation and compilation (0 when this machine's cache had the libraries); "
-                  f"background: the wait for the `{codegen.BACKGROUND_FLAGS}` build that run started, before the "
-                  "timed runs. Neither is "
+                  f"background: the wait for the background builds that run started (`{codegen.BACKGROUND_FLAGS}`, "
+                  "lanes), before the timed runs; lanes build: the build of the lanes library the timed runs use "
+                  "(from its sidecar, whenever it was built). None is "
                   "part of the solve time. Threads: the compiled loop's stage derivatives on that many threads "
                   "(`solver.threads`; the same iterates); the time per iteration is the median of the timed runs "
                   "(their spread in the last column).", "",
-                  "| task | dt | path | build [s] | background build [s] | status | iterations "
+                  "| task | dt | path | build [s] | background build [s] | lanes build [s] | status | iterations "
                   "| time per iteration [ms] | time to solution [s] | timed runs [ms per iteration] |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for s in solo:
             path = solo_path(s)
             build = f"{s['build_s']:.1f}" if "build_s" in s else "—"
             background = f"{s['background_build_s']:.1f}" if "background_build_s" in s else "—"
-            lines.append(f"| {s['problem']} | {s['dt']} | {path} | {build} | {background} | {s['status']} | "
+            lanes_build = f"{s['lanes_build_s']:.1f}" if s.get("lanes") and math.isfinite(s["lanes_build_s"]) else "—"
+            lines.append(f"| {s['problem']} | {s['dt']} | {path} | {build} | {background} | {lanes_build} | "
+                         f"{s['status']} | "
                          f"{s['iterations']} | {ms(s['per_iter_s'])} | {s['solve_s']:.3f} | "
                          + (", ".join(ms(t) for t in s["per_iter_runs_s"]) if "per_iter_runs_s" in s else "—") + " |")
     lines += ["", "## Performance profile", "",
@@ -453,9 +459,12 @@ def solo_rows(s: dict, log) -> list[dict]:
     threads, repeats = list(s.get("threads", [1])), int(s.get("repeats", 1))
     if not threads or any(not isinstance(n, int) or n < 1 for n in threads) or repeats < 1:
         raise SystemExit(f"bench.solo: threads must be a list of positive integers and repeats >= 1, got {s}")
+    from problems import ocp as ocp_module
+
     out = []
     for compiled, counts in ((True, threads), (False, [1])):
         solvers = {n: plugin("solver", "iddp", {"compile": compiled, "threads": n}) for n in counts}
+        forget_one_stage_functions()  # so that the lanes libraries found below are this task's
         built = sum(codegen.COMPILE_LOG.values())
         measure(solvers[counts[0]], spec, integrator, s["dt"])  # builds (or loads) the libraries: untimed
         build_s = sum(codegen.COMPILE_LOG.values()) - built
@@ -466,6 +475,9 @@ def solo_rows(s: dict, log) -> list[dict]:
             background_s = time.perf_counter() - t0
             forget_one_stage_functions()  # this process's derivative functions: derive and load them again
             measure(solvers[counts[0]], spec, integrator, s["dt"])
+        # the lanes library the compiled runs evaluate the stage derivatives with (problems/lanes.py), and its build
+        lanes_libs = [lib for lib, _, _ in ocp_module._LANES.values() if lib is not None]
+        lanes_s = sum(codegen.build_seconds(lib) or math.nan for lib in lanes_libs) if lanes_libs else math.nan
         for n in counts[1:]:
             measure(solvers[n], spec, integrator, s["dt"])  # a warm-up of each further count
         runs = {n: [] for n in counts}
@@ -476,10 +488,11 @@ def solo_rows(s: dict, log) -> list[dict]:
             m = sorted(runs[n], key=lambda r: r["per_iter_s"])[(repeats - 1) // 2]  # the median (lower, when even)
             row = {k: v for k, v in s.items() if k not in ("threads", "repeats")}
             out.append({**row, **m, "compiled": compiled, "threads": n, "repeats": repeats, "build_s": build_s,
-                        "background_build_s": background_s,
+                        "background_build_s": background_s, "lanes": bool(lanes_libs), "lanes_build_s": lanes_s,
                         "per_iter_runs_s": [r["per_iter_s"] for r in runs[n]]})
             log(f"solo {s['problem']} ({solo_path(out[-1])}): {m['status']} in {m['iterations']} iterations, "
                 f"{m['per_iter_s'] * 1e3:.1f} ms per iteration (median of {repeats}), build {build_s:.1f} s"
+                + (f", lanes library built in {lanes_s:.1f} s" if lanes_libs else "")
                 + (f", then {background_s:.1f} s waiting for the background {codegen.BACKGROUND_FLAGS} build" if background_s else ""))
     return out
 

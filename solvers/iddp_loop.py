@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+from pathlib import Path
 
 import numpy as np
 from llvmlite import ir
@@ -84,30 +85,39 @@ class CFunctions:
     functions and their shared libraries by key; the state space's ⊕ and ⊖ are added as ``integrate`` and
     ``difference``. The libraries stay loaded as long as this object lives."""
 
-    def __init__(self, space, cache_dir, fns: dict, paths: dict, order: tuple[str, ...]):
+    def __init__(self, space, cache_dir, fns: dict, paths: dict, order: tuple[str, ...],
+                 stage_lanes: tuple[Path, int] | None = None):
         fns, paths = dict(fns), dict(paths)
         for key, fn in (("integrate", space.integrate_fn), ("difference", space.difference_fn)):
             paths[key] = codegen.compiled_path(fn, cache_dir)
             fns[key] = codegen._load(fn.name(), paths[key])
-        self._libraries = {str(p): ctypes.CDLL(str(p)) for p in set(paths.values())}
+        libs = set(map(str, paths.values())) | ({str(stage_lanes[0])} if stage_lanes else set())
+        self._libraries = {p: ctypes.CDLL(p) for p in libs}
         # the functions go to the loops as plain addresses: an integer argument costs numba's dispatcher nothing
         # to type, a first-class function object about 25 µs per call
         self.addresses = tuple(function_address(self._libraries[str(paths[k])], fns[k].name()) for k in order)
+        #: the stage derivatives' lanes function (`problems.lanes`: n stages per call), 0 when there is none
+        self.lanes_address = 0
+        work = max(1, max(f.sz_w() for f in fns.values()))
+        if stage_lanes:
+            self.lanes_address = function_address(self._libraries[str(stage_lanes[0])], f"{fns['stage_der'].name()}_lanes")
+            work = max(work, stage_lanes[1])
         #: the pointer and work arrays, in the loops' argument order: argp, resp, iw, w
         self.buffers = (np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp),
                         np.zeros(max(f.sz_res() for f in fns.values()), np.uintp),
                         np.zeros(max(1, max(f.sz_iw() for f in fns.values())), np.int64),
-                        np.zeros(max(1, max(f.sz_w() for f in fns.values()))))
+                        np.zeros(work))
         self._pools: dict[int, tuple] = {}
 
     def pool(self, threads: int) -> tuple:
-        """One set of pointer and work arrays per thread, as rows ``(argp, resp, iw, w)``: `_derivatives`
-        evaluates the stages on ``threads`` threads when it has more than one row (kept per count); one thread
-        is `buffers` itself."""
+        """One set of pointer and work arrays per thread, as rows ``(argp, resp, iw, w)``, and the lanes function's
+        address (`lanes_address`, in a one-entry array): `_derivatives` evaluates the stages on ``threads``
+        threads when it has more than one row (kept per count); one thread is `buffers` itself."""
         if threads == 1:
-            return tuple(b[None, :] for b in self.buffers)
+            return (*(b[None, :] for b in self.buffers), np.array([self.lanes_address], np.int64))
         if threads not in self._pools:
-            self._pools[threads] = tuple(np.zeros((threads, b.size), b.dtype) for b in self.buffers)
+            self._pools[threads] = (*(np.zeros((threads, b.size), b.dtype) for b in self.buffers),
+                                    np.array([self.lanes_address], np.int64))
         return self._pools[threads]
 
 
@@ -121,8 +131,9 @@ class CompiledLoop:
         stage_der, term_der = ocp.batched_derivatives.one_stage(exact_hessian)
         vals = ocp.batched_values
         fns = {"stage_der": stage_der, "term_der": term_der, "stage_val": vals.stage_fn, "term_val": vals.term_fn}
+        stage_lanes = ocp.batched_derivatives.lanes_library(exact_hessian)
         self.c = CFunctions(sp, ocp.cache_dir, fns, {k: ocp.libraries[f.name()] for k, f in fns.items()},
-                            ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"))
+                            ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"), stage_lanes)
         nz = 2 * ndx + nu
         e = np.empty
         self.problem = (np.ascontiguousarray(ocp.stage_params, float), np.ascontiguousarray(ocp.terminal_params, float),
@@ -220,9 +231,45 @@ def _pymin(a, b):
     return b if b < a else a
 
 
+@intrinsic
+def _casadi_call_n(typingctx, address, arg, res, iw, w, n):
+    """`_casadi_call` with ``n`` as the last argument: a lanes function (`problems.lanes`) on ``n`` stages."""
+    if not all(isinstance(t, types.Integer) for t in (address, arg, res, iw, w, n)):
+        return None
+    sig = types.int32(address, arg, res, iw, w, n)
+
+    def codegen(context, builder, signature, args):
+        i8p = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.IntType(32), [i8p, i8p, i8p, i8p, ir.IntType(32)])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        ptrs = [builder.inttoptr(a, i8p) for a in args[1:5]]
+        return builder.call(fn, [*ptrs, builder.trunc(args[5], ir.IntType(32))])
+
+    return sig, codegen
+
+
 @njit(cache=True)
-def _stage_derivatives(f_sd, argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H, lo, hi) -> bool:
-    """The one-stage derivative function at stages ``lo … hi-1``, on one set of pointer and work arrays."""
+def _packed(P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H) -> bool:
+    """Whether every array is C-contiguous: stage t's row at t times the row length, as a lanes function reads."""
+    return (P.flags.c_contiguous and xs.flags.c_contiguous and us.flags.c_contiguous and lams.flags.c_contiguous
+            and costs.flags.c_contiguous and lx.flags.c_contiguous and lu.flags.c_contiguous and c.flags.c_contiguous
+            and Cx.flags.c_contiguous and Cu.flags.c_contiguous and Cy.flags.c_contiguous and H.flags.c_contiguous)
+
+
+@njit(cache=True)
+def _stage_derivatives(f_sd, f_lanes, argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H, lo,
+                       hi) -> bool:
+    """The one-stage derivative function at stages ``lo … hi-1``, on one set of pointer and work arrays: one call
+    of its lanes function ``f_lanes`` (`problems.lanes`, the same outputs) when there is one (nonzero), else
+    one call per stage."""
+    if hi <= lo:
+        return True
+    if f_lanes != 0 and _packed(P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H):
+        argp[0], argp[1], argp[2] = xs[lo].ctypes.data, us[lo].ctypes.data, xs[lo + 1].ctypes.data
+        argp[3], argp[4] = P[lo].ctypes.data, lams[lo].ctypes.data
+        resp[0], resp[1], resp[2], resp[3] = costs[lo:].ctypes.data, lx[lo].ctypes.data, lu[lo].ctypes.data, c[lo].ctypes.data
+        resp[4], resp[5], resp[6], resp[7] = Cx[lo].ctypes.data, Cu[lo].ctypes.data, Cy[lo].ctypes.data, H[lo].ctypes.data
+        return _casadi_call_n(f_lanes, argp.ctypes.data, resp.ctypes.data, iw.ctypes.data, w.ctypes.data, hi - lo) == 0
     ok = True
     for t in range(lo, hi):
         argp[0], argp[1], argp[2] = xs[t].ctypes.data, us[t].ctypes.data, xs[t + 1].ctypes.data
@@ -237,12 +284,12 @@ def _stage_derivatives(f_sd, argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, 
 def _stage_derivatives_threaded(f_sd, pool, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H) -> bool:
     """`_stage_derivatives` with the stages cut into one contiguous block per row of ``pool``, the blocks on
     numba's threads. A stage's outputs depend on its inputs only, so they are the one-thread outputs bit for bit."""
-    ARG, RES, IW, W = pool
+    ARG, RES, IW, W, lanes = pool
     n, N = ARG.shape[0], us.shape[0]
     oks = np.ones(n, np.bool_)
     for j in prange(n):
-        oks[j] = _stage_derivatives(f_sd, ARG[j], RES[j], IW[j], W[j], P, xs, us, lams, costs, lx, lu, c, Cx, Cu,
-                                    Cy, H, (N * j) // n, (N * (j + 1)) // n)
+        oks[j] = _stage_derivatives(f_sd, lanes[0], ARG[j], RES[j], IW[j], W[j], P, xs, us, lams, costs, lx, lu, c,
+                                    Cx, Cu, Cy, H, (N * j) // n, (N * (j + 1)) // n)
     return oks.all()
 
 
@@ -254,8 +301,8 @@ def _derivatives(f_sd, f_td, argp, resp, iw, w, pool, P, pT, xs, us, lams, lamT,
     if pool[0].shape[0] > 1:
         ok = _stage_derivatives_threaded(f_sd, pool, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H)
     else:
-        ok = _stage_derivatives(f_sd, argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H, 0,
-                                us.shape[0])
+        ok = _stage_derivatives(f_sd, pool[4][0], argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy,
+                                H, 0, us.shape[0])
     argp[0], argp[1], argp[2] = xs[us.shape[0]].ctypes.data, pT.ctypes.data, lamT.ctypes.data
     resp[0] = blob.ctypes.data
     return _call(f_td, argp, resp, iw, w) and ok

@@ -37,7 +37,7 @@ def test_report_only_regenerates_bench_md_from_raw_measurements(tmp_path):
     raw = tmp_path / "bench.json"
     solo = [{"problem": "solo12_spin", "dt": 0.02, "compiled": c, "threads": n, "status": "converged",
              "iterations": 5, "per_iter_s": t, "solve_s": 5 * t, "build_s": 0.0, "background_build_s": 0.0,
-             "per_iter_runs_s": [t, t]}
+             "lanes": c, "lanes_build_s": 40.0 if c else float("nan"), "per_iter_runs_s": [t, t]}
             for c, n, t in ((True, 1, 0.022), (True, 2, 0.021), (False, 1, 0.2))]
     raw.write_text(json.dumps({"cfg": cfg, "rows": rows, "scaling": scal, "solo": solo, "elapsed_s": 60.0,
                                "date": "2026-12-13T04:00:00+00:00"}))
@@ -56,8 +56,9 @@ def test_report_only_regenerates_bench_md_from_raw_measurements(tmp_path):
     assert "solo12_spin ms per iteration: 22.000" in text
     assert "solo12_spin ms per iteration (2 threads): 21.000" in text
     assert "solo12_spin ms per iteration (CasADi VM): 200.000" in text
-    assert ("| solo12_spin | 0.02 | compiled, 2 threads | 0.0 | 0.0 | converged | 5 | 21.000 | 0.105 "
+    assert ("| solo12_spin | 0.02 | compiled, 2 threads | 0.0 | 0.0 | 40.0 | converged | 5 | 21.000 | 0.105 "
             "| 21.000, 21.000 |") in text
+    assert "| solo12_spin | 0.02 | VM | 0.0 | 0.0 | — | converged |" in text  # no lanes library in the VM
     assert (figs / "bench_scaling.png").exists() and (figs / "bench_profile.png").exists()
     assert math.isfinite(slope)
 
