@@ -11,6 +11,8 @@ line-search trial. Their outputs are overwritten by the next call.
 """
 from __future__ import annotations
 
+import ctypes
+
 import casadi as ca
 import numpy as np
 
@@ -18,13 +20,50 @@ from problems.buffered import BufferedFunction
 from problems.ocp import OCP, StageDerivatives, StageValues, stage_derivatives
 
 
+class _LanesStages:
+    """The stage derivatives through the one-stage function's lanes library (`problems.lanes`; the same outputs as
+    the scalar library): one ctypes call for all stages, on bound C-ordered arrays, stage t in row t."""
+
+    def __init__(self, ocp: OCP, stage: ca.Function, library, work: int):
+        sp, N = ocp.space, ocp.N
+        self._lib = ctypes.CDLL(str(library))  # kept loaded as long as this object lives
+        self._fn = getattr(self._lib, f"{stage.name()}_lanes")
+        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+        self.xs, self.us = np.zeros((N + 1, sp.nx)), np.zeros((N, ocp.nu))
+        self.lams, self.P = np.zeros((N, ocp.nc)), np.ascontiguousarray(ocp.stage_params, float)
+        self.outs = [np.empty((N, stage.nnz_out(j))) for j in range(stage.n_out())]
+        self._w = np.zeros(work)
+        args = (self.xs, self.us, self.xs[1:], self.P, self.lams)
+        self._argp = (ctypes.c_void_p * len(args))(*[a.ctypes.data for a in args])
+        self._resp = (ctypes.c_void_p * len(self.outs))(*[o.ctypes.data for o in self.outs])
+        self._N = N
+
+    def __call__(self, xs, us, lams) -> None:
+        self.xs[:] = xs
+        self.us[:] = us
+        self.lams[:] = lams
+        if self._fn(self._argp, self._resp, None, self._w.ctypes.data, self._N) != 0:
+            raise RuntimeError("the lanes function of the stage derivatives failed")
+
+
 class FusedDerivatives:
-    """All stage and terminal derivatives (as `OCP.derivatives`) in one call."""
+    """All stage and terminal derivatives (as `OCP.derivatives`) in one call: one CasADi call, or, when the
+    stage derivatives have a lanes library (`problems.lanes`, compiled OCPs), one call of it and one of the
+    terminal function."""
 
     def __init__(self, ocp: OCP, exact_hessian: bool = True):
         sp, N = ocp.space, ocp.N
         nx, nu, nc, nT = sp.nx, ocp.nu, ocp.nc, ocp.nT
         stage, term = ocp.batched_derivatives.one_stage(exact_hessian)
+        lanes = ocp.batched_derivatives.lanes_library(exact_hessian) if ocp.compile else None
+        self._lanes = None
+        if lanes is not None:
+            self._lanes = _LanesStages(ocp, stage, *lanes)
+            self.buf = BufferedFunction(term, None, persistent=True)
+            self.buf.set_input(1, ocp.terminal_params)
+            self.d = stage_derivatives(self._lanes.outs, self.buf.outs[0], ocp.batched_derivatives.dims, N)
+            self._hT = self.buf.outs[0].reshape(-1)[:1]
+            return
         XS, U = ca.MX.sym("xs", nx, N + 1), ca.MX.sym("us", nu, N)
         LAM, lamT = ca.MX.sym("lams", nc, N), ca.MX.sym("lamT", nT)
         P, pT = ca.MX.sym("P", ocp.stage_params.shape[1], N), ca.MX.sym("pT", len(ocp.terminal_params))
@@ -41,10 +80,15 @@ class FusedDerivatives:
         """The derivatives at ``(xs, us)`` with multipliers ``(lams, lamT)`` in the λ·c'' terms.
         The returned object and its arrays are the same at every call."""
         b = self.buf
-        b.set_input(0, xs)
-        b.set_input(1, us)
-        b.set_input(2, lams)
-        b.set_input(3, lamT)
+        if self._lanes is not None:
+            self._lanes(xs, us, lams)
+            b.set_input(0, np.asarray(xs)[-1])
+            b.set_input(2, lamT)
+        else:
+            b.set_input(0, xs)
+            b.set_input(1, us)
+            b.set_input(2, lams)
+            b.set_input(3, lamT)
         b.run()
         self.d.terminal_cost = float(self._hT[0])
         return self.d

@@ -355,7 +355,8 @@ def report(cfg, inst, scal, prof, solo, labels, ref, elapsed, files, measured: s
             path = solo_path(s)
             build = f"{s['build_s']:.1f}" if "build_s" in s else "—"
             background = f"{s['background_build_s']:.1f}" if "background_build_s" in s else "—"
-            lanes_build = f"{s['lanes_build_s']:.1f}" if s.get("lanes") and math.isfinite(s["lanes_build_s"]) else "—"
+            lanes_build = "—" if not s.get("lanes") else (f"{s['lanes_build_s']:.1f}" if math.isfinite(s["lanes_build_s"])
+                                                          else "n/a")  # a sidecar older than its build_s entry
             lines.append(f"| {s['problem']} | {s['dt']} | {path} | {build} | {background} | {lanes_build} | "
                          f"{s['status']} | "
                          f"{s['iterations']} | {ms(s['per_iter_s'])} | {s['solve_s']:.3f} | "
@@ -492,7 +493,7 @@ def solo_rows(s: dict, log) -> list[dict]:
                         "per_iter_runs_s": [r["per_iter_s"] for r in runs[n]]})
             log(f"solo {s['problem']} ({solo_path(out[-1])}): {m['status']} in {m['iterations']} iterations, "
                 f"{m['per_iter_s'] * 1e3:.1f} ms per iteration (median of {repeats}), build {build_s:.1f} s"
-                + (f", lanes library built in {lanes_s:.1f} s" if lanes_libs else "")
+                + (f", lanes library (built in {lanes_s:.1f} s)" if lanes_libs else "")
                 + (f", then {background_s:.1f} s waiting for the background {codegen.BACKGROUND_FLAGS} build" if background_s else ""))
     return out
 

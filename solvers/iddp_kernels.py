@@ -127,29 +127,26 @@ def cho_solve_rows(L, B, n, m, ps, fs):
         _cho_solve_rowwise(L, B, n, m)
         return
     for i in range(n):
-        k = 0
-        for p in range(i):
-            f = L[i, p]
-            if f != 0.0:
-                ps[k] = p
-                fs[k] = -f
-                k += 1
-        add_rows(B, i, B, ps, fs, k, m, 0)
-        d = 1.0 / L[i, i]
-        for col in range(m):
-            B[i, col] *= d
+        _eliminate_row(L, B, i, 0, i, False, m, ps, fs)
     for i in range(n - 1, -1, -1):
-        k = 0
-        for p in range(i + 1, n):
-            f = L[p, i]
-            if f != 0.0:
-                ps[k] = p
-                fs[k] = -f
-                k += 1
-        add_rows(B, i, B, ps, fs, k, m, 0)
-        d = 1.0 / L[i, i]
-        for col in range(m):
-            B[i, col] *= d
+        _eliminate_row(L, B, i, i + 1, n, True, m, ps, fs)
+
+
+@njit(cache=True, fastmath=False)
+def _eliminate_row(L, B, i, lo, hi, transposed, m, ps, fs):
+    """One substitution step of `cho_solve_rows`: ``B[i] ← (B[i] − Σ_p l_p B[p]) / L[i, i]`` over p in [lo, hi),
+    ``l_p = L[i, p]`` (forward) or ``L[p, i]`` (back, ``transposed``), zeros skipped, p ascending."""
+    k = 0
+    for p in range(lo, hi):
+        f = L[p, i] if transposed else L[i, p]
+        if f != 0.0:
+            ps[k] = p
+            fs[k] = -f
+            k += 1
+    add_rows(B, i, B, ps, fs, k, m, 0)
+    d = 1.0 / L[i, i]
+    for col in range(m):
+        B[i, col] *= d
 
 
 def cho_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -74,24 +74,25 @@ def test_an_unsupported_operation_has_no_lanes_form():
 
 def test_compiled_loop_with_lanes_takes_the_stage_by_stage_iterates(tmp_path, monkeypatch):
     """The UR5 task (its stage derivatives are small: the lanes library is built with the scalar one) at N = 10,
-    on one and two threads (blocks of 5 stages: a full group of four and a partial one), with and without lanes."""
+    on one and two threads (blocks of 5 stages: a full group of four and a partial one), with and without lanes,
+    and the Python loop with lanes (`problems/fused.py`)."""
     from runners.bench import plugin, problem
 
     spec = problem("ur5_waypoints", seed=3)
     integrator = plugin("integrator", "euler_inverse")
     runs = {}
-    for use, threads in ((False, 1), (True, 1), (True, 2)):
+    for use, threads, loop in ((False, 1, "compiled"), (True, 1, "compiled"), (True, 2, "compiled"),
+                               (True, 1, "python")):
         monkeypatch.setenv(lanes.LANES_ENV, "1" if use else "0")
         forget_one_stage_functions()
         solver = plugin("solver", "iddp", {"compile": True, "cache_dir": str(tmp_path), "threads": threads,
-                                           "max_iter": 8})
-        ocp_res = solver.solve_problem(spec, integrator, 0.1)
-        runs[use, threads] = ocp_res
+                                           "max_iter": 8, "loop": loop})
+        runs[use, threads, loop] = solver.solve_problem(spec, integrator, 0.1)
     forget_one_stage_functions()
     assert list(tmp_path.glob("stage_der_exact_lanes_*.so")), "the lanes library was not built"
-    ref = runs[False, 1]
+    ref = runs[False, 1, "compiled"]
     assert ref.iterations >= 3
-    for key in ((True, 1), (True, 2)):
+    for key in ((True, 1, "compiled"), (True, 2, "compiled"), (True, 1, "python")):
         r = runs[key]
         assert r.iterations == ref.iterations and r.status == ref.status
         np.testing.assert_array_equal(r.xs, ref.xs)

@@ -35,22 +35,20 @@ def _reference_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
     zero entries of L skipped, the division as a product with 1 / L[i, i]."""
     n, m = B.shape
     X = [[float(v) for v in row] for row in B]
+
+    def step(i, ps, coef):
+        for p in ps:
+            f = float(coef(p))
+            if f != 0.0:
+                for c in range(m):
+                    X[i][c] -= f * X[p][c]
+        d = 1.0 / float(L[i, i])
+        X[i] = [v * d for v in X[i]]
+
     for i in range(n):
-        for p in range(i):
-            f = float(L[i, p])
-            if f != 0.0:
-                for c in range(m):
-                    X[i][c] -= f * X[p][c]
-        d = 1.0 / float(L[i, i])
-        X[i] = [v * d for v in X[i]]
+        step(i, range(i), lambda p: L[i, p])
     for i in range(n - 1, -1, -1):
-        for p in range(i + 1, n):
-            f = float(L[p, i])
-            if f != 0.0:
-                for c in range(m):
-                    X[i][c] -= f * X[p][c]
-        d = 1.0 / float(L[i, i])
-        X[i] = [v * d for v in X[i]]
+        step(i, range(i + 1, n), lambda p: L[p, i])
     return np.array(X)
 
 
