@@ -494,7 +494,7 @@ def solo_rows(s: dict, log) -> list[dict]:
             log(f"solo {s['problem']} ({solo_path(out[-1])}): {m['status']} in {m['iterations']} iterations, "
                 f"{m['per_iter_s'] * 1e3:.1f} ms per iteration (median of {repeats}), build {build_s:.1f} s"
                 + (f", lanes library (built in {lanes_s:.1f} s)" if lanes_libs else "")
-                + (f", then {background_s:.1f} s waiting for the background {codegen.BACKGROUND_FLAGS} build" if background_s else ""))
+                + (f", then {background_s:.1f} s waiting for the background builds" if background_s else ""))
     return out
 
 
