@@ -186,6 +186,10 @@ class BatchedValues:
                            [ca.densify(ca.vertcat(ocp.terminal_cost(x, pT), ocp.terminal_constraint(x, pT)))])
         #: one-stage functions (compiled when the OCP is): (x, u, y, p) -> [ℓ; c], (x, pT) -> [h; c_N]
         self.stage_fn, self.term_fn = ocp.maybe_compiled(stage), ocp.maybe_compiled(term)
+        #: ``(library, work size)`` of the stage function's lanes form (`problems.lanes`), for the compiled loop's
+        #: line-search trials; None when there is none
+        lib = lanes.stage_library(stage, ocp.cache_dir)[0] if ocp.compile else None
+        self.lanes = None if lib is None else (lib, lanes.work_size(stage))
         self.stage = BufferedFunction(self.stage_fn.map(ocp.N), ocp.N)
         self.term = BufferedFunction(self.term_fn)
         self.P, self.pT = ocp.stage_params, ocp.terminal_params

@@ -86,22 +86,25 @@ class CFunctions:
     ``difference``. The libraries stay loaded as long as this object lives."""
 
     def __init__(self, space, cache_dir, fns: dict, paths: dict, order: tuple[str, ...],
-                 stage_lanes: tuple[Path, int] | None = None):
+                 stage_lanes: tuple[Path, int] | None = None, value_lanes: tuple[Path, int] | None = None):
         fns, paths = dict(fns), dict(paths)
         for key, fn in (("integrate", space.integrate_fn), ("difference", space.difference_fn)):
             paths[key] = codegen.compiled_path(fn, cache_dir)
             fns[key] = codegen._load(fn.name(), paths[key])
-        libs = set(map(str, paths.values())) | ({str(stage_lanes[0])} if stage_lanes else set())
+        lanes = {k: v for k, v in (("stage_der", stage_lanes), ("stage_val", value_lanes)) if v}
+        libs = set(map(str, paths.values())) | {str(lib) for lib, _ in lanes.values()}
         self._libraries = {p: ctypes.CDLL(p) for p in libs}
+        # the lanes functions (`problems.lanes`: n stages per call) of the stage derivatives and values, 0 for none
+        lanes_addresses = {k: function_address(self._libraries[str(lib)], f"{fns[k].name()}_lanes")
+                           for k, (lib, _) in lanes.items()}
         # the functions go to the loops as plain addresses: an integer argument costs numba's dispatcher nothing
-        # to type, a first-class function object about 25 µs per call
-        self.addresses = tuple(function_address(self._libraries[str(paths[k])], fns[k].name()) for k in order)
-        #: the stage derivatives' lanes function (`problems.lanes`: n stages per call), 0 when there is none
-        self.lanes_address = 0
-        work = max(1, max(f.sz_w() for f in fns.values()))
-        if stage_lanes:
-            self.lanes_address = function_address(self._libraries[str(stage_lanes[0])], f"{fns['stage_der'].name()}_lanes")
-            work = max(work, stage_lanes[1])
+        # to type, a first-class function object about 25 µs per call; the stage values' as (scalar, lanes)
+        self.addresses = tuple(
+            (function_address(self._libraries[str(paths[k])], fns[k].name()), lanes_addresses.get(k, 0))
+            if k == "stage_val" else function_address(self._libraries[str(paths[k])], fns[k].name()) for k in order)
+        #: the stage derivatives' lanes function, 0 when there is none
+        self.lanes_address = lanes_addresses.get("stage_der", 0)
+        work = max([1] + [f.sz_w() for f in fns.values()] + [size for _, size in lanes.values()])
         #: the pointer and work arrays, in the loops' argument order: argp, resp, iw, w
         self.buffers = (np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp),
                         np.zeros(max(f.sz_res() for f in fns.values()), np.uintp),
@@ -133,7 +136,8 @@ class CompiledLoop:
         fns = {"stage_der": stage_der, "term_der": term_der, "stage_val": vals.stage_fn, "term_val": vals.term_fn}
         stage_lanes = ocp.batched_derivatives.lanes_library(exact_hessian)
         self.c = CFunctions(sp, ocp.cache_dir, fns, {k: ocp.libraries[f.name()] for k, f in fns.items()},
-                            ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"), stage_lanes)
+                            ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"), stage_lanes,
+                            vals.lanes)
         nz = 2 * ndx + nu
         e = np.empty
         self.problem = (np.ascontiguousarray(ocp.stage_params, float), np.ascontiguousarray(ocp.terminal_params, float),
@@ -322,10 +326,19 @@ def _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, alpha, xs, dxs, us, dus,
     for t in range(N):
         for j in range(us.shape[1]):
             ut[t, j] = us[t, j] + alpha * dus[t, j]
+    f_val, f_val_lanes = f_sv  # the stage values' function and its lanes function (0: none)
+    if f_val_lanes != 0 and xt.flags.c_contiguous and ut.flags.c_contiguous and P.flags.c_contiguous \
+            and vals.flags.c_contiguous:
+        argp[0], argp[1], argp[2], argp[3] = xt[0].ctypes.data, ut[0].ctypes.data, xt[1].ctypes.data, P[0].ctypes.data
+        resp[0] = vals[0].ctypes.data
+        ok = _casadi_call_n(f_val_lanes, argp.ctypes.data, resp.ctypes.data, iw.ctypes.data, w.ctypes.data, N) == 0 and ok
+    else:
+        for t in range(N):
+            argp[0], argp[1], argp[2], argp[3] = xt[t].ctypes.data, ut[t].ctypes.data, xt[t + 1].ctypes.data, \
+                P[t].ctypes.data
+            resp[0] = vals[t].ctypes.data
+            ok = _call(f_val, argp, resp, iw, w) and ok
     for t in range(N):
-        argp[0], argp[1], argp[2], argp[3] = xt[t].ctypes.data, ut[t].ctypes.data, xt[t + 1].ctypes.data, P[t].ctypes.data
-        resp[0] = vals[t].ctypes.data
-        ok = _call(f_sv, argp, resp, iw, w) and ok
         tcosts[t] = vals[t, 0]
         for i in range(tc.shape[1]):
             tc[t, i] = vals[t, 1 + i]
