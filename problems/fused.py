@@ -16,6 +16,7 @@ import ctypes
 import casadi as ca
 import numpy as np
 
+from problems import lanes as lanes_module
 from problems.buffered import BufferedFunction
 from problems.ocp import OCP, StageDerivatives, StageValues, stage_derivatives
 
@@ -27,7 +28,7 @@ class _LanesStages:
     def __init__(self, ocp: OCP, stage: ca.Function, library, work: int):
         sp, N = ocp.space, ocp.N
         self._lib = ctypes.CDLL(str(library))  # kept loaded as long as this object lives
-        self._fn = getattr(self._lib, f"{stage.name()}_lanes")
+        self._fn = getattr(self._lib, lanes_module.symbol(stage))
         self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
         self.xs, self.us = np.zeros((N + 1, sp.nx)), np.zeros((N, ocp.nu))
         self.lams, self.P = np.zeros((N, ocp.nc)), np.ascontiguousarray(ocp.stage_params, float)

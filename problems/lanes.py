@@ -243,13 +243,19 @@ def build(fn: ca.Function, lib: Path, inputs: dict) -> None:
         os.replace(Path(tmp) / lib.name, lib)
 
 
-def built_library(fn: ca.Function, cache_dir: str | Path | None = None) -> Path:
-    """``fn``'s verified lanes library, built now (whatever its size) unless cached."""
+def _cached_path(inputs: dict, cache_dir: str | Path | None) -> Path:
+    """Where the cache keeps the lanes library of these key inputs."""
+    return codegen._library(codegen._cache(cache_dir), inputs)
+
+
+def built_library(fn: ca.Function, cache_dir: str | Path | None = None, inputs: dict | None = None) -> Path:
+    """``fn``'s verified lanes library, built now (whatever its size) unless cached; ``inputs``: its `key_inputs`,
+    when the caller has them."""
     why = unsupported_operation(fn)
     if why is not None:
         raise ValueError(f"no lanes form for {fn.name()}: {why}")
-    inputs = key_inputs(fn)
-    lib = codegen._library(codegen._cache(cache_dir), inputs)
+    inputs = key_inputs(fn) if inputs is None else inputs
+    lib = _cached_path(inputs, cache_dir)
     return codegen.built_with(lambda: build(fn, lib, inputs), lib, inputs)
 
 
@@ -273,8 +279,8 @@ def stage_library(fn: ca.Function, cache_dir: str | Path | None = None) -> tuple
     if not enabled():
         return None, None
     inputs = key_inputs(fn)
-    lib = codegen._library(codegen._cache(cache_dir), inputs)
-    if codegen.verify(lib, inputs) is None:
+    lib = published(inputs, cache_dir)
+    if lib is not None:
         return lib, inputs
     why = unsupported_operation(fn)
     if why is not None:
@@ -282,14 +288,14 @@ def stage_library(fn: ca.Function, cache_dir: str | Path | None = None) -> tuple
         return None, None
     if fn.n_instructions() > codegen.LARGE_FUNCTION:
         if codegen.background_builds():
-            codegen.start_background_build(fn, lib, inputs, module="problems.lanes")
+            codegen.start_background_build(fn, _cached_path(inputs, cache_dir), inputs, module="problems.lanes")
         return None, inputs
-    return built_library(fn, cache_dir), inputs
+    return built_library(fn, cache_dir, inputs), inputs
 
 
 def published(inputs: dict, cache_dir: str | Path | None = None) -> Path | None:
     """The verified lanes library of these key inputs once a (background) build has published it, else None."""
-    lib = codegen._library(codegen._cache(cache_dir), inputs)
+    lib = _cached_path(inputs, cache_dir)
     return lib if codegen.verify(lib, inputs) is None else None
 
 

@@ -186,13 +186,17 @@ class BatchedValues:
                            [ca.densify(ca.vertcat(ocp.terminal_cost(x, pT), ocp.terminal_constraint(x, pT)))])
         #: one-stage functions (compiled when the OCP is): (x, u, y, p) -> [ℓ; c], (x, pT) -> [h; c_N]
         self.stage_fn, self.term_fn = ocp.maybe_compiled(stage), ocp.maybe_compiled(term)
-        #: ``(library, work size)`` of the stage function's lanes form (`problems.lanes`), for the compiled loop's
-        #: line-search trials; None when there is none
-        lib = lanes.stage_library(stage, ocp.cache_dir)[0] if ocp.compile else None
-        self.lanes = None if lib is None else (lib, lanes.work_size(stage))
+        self._stage_sym, self._compile, self._cache_dir = stage, ocp.compile, ocp.cache_dir
         self.stage = BufferedFunction(self.stage_fn.map(ocp.N), ocp.N)
         self.term = BufferedFunction(self.term_fn)
         self.P, self.pT = ocp.stage_params, ocp.terminal_params
+
+    @cached_property
+    def lanes(self) -> tuple[Path, int] | None:
+        """``(library, work size)`` of the stage function's lanes form (`problems.lanes`), for the compiled loop's
+        line-search trials (built on first use); None when there is none."""
+        lib = lanes.stage_library(self._stage_sym, self._cache_dir)[0] if self._compile else None
+        return None if lib is None else (lib, lanes.work_size(self._stage_sym))
 
     def __call__(self, xs, us) -> StageValues:
         xs, us = np.asarray(xs, float), np.asarray(us, float)
@@ -223,7 +227,7 @@ _ONE_STAGE: dict[tuple, tuple] = {}
 
 
 #: the lanes library (`problems.lanes.stage_library`) of each `_ONE_STAGE` entry's stage derivative function, by the
-#: same key: ``(library or None, its key inputs or None)``
+#: same key: ``(library or None, its key inputs or None, its work size)``
 _LANES: dict[tuple, tuple] = {}
 
 
@@ -264,7 +268,6 @@ class BatchedDerivatives:
         #: structural sparsity of (C_z, H, C_N, h_xx) before densifying, per Hessian variant (set by `one_stage`)
         self.patterns: dict[bool, tuple[ca.Sparsity, ...]] = {}
         self.P, self.pT = ocp.stage_params, ocp.terminal_params
-        self._lanes_key: dict[bool, tuple] = {}
 
     @cached_property
     def _sym(self) -> dict:
@@ -306,12 +309,17 @@ class BatchedDerivatives:
         self.patterns[exact] = (Jc.sparsity(), Hz.sparsity(), ca.jacobian(cTe, dx).sparsity(), HT.sparsity())
         return stage, term
 
+    def _memo_key(self, exact: bool) -> tuple:
+        """The `_ONE_STAGE` (and `_LANES`) key of this OCP's one-stage functions."""
+        ocp = self.ocp
+        return bool(exact), ocp.compile, ocp.cache_dir, ocp.structure_key
+
     def one_stage(self, exact: bool) -> tuple[ca.Function, ca.Function]:
         """`symbolic`, compiled when the OCP is (only the variant that is actually used); shared by every
         OCP of the same structure in this process (`_ONE_STAGE`)."""
         if exact not in self._compiled:
             ocp = self.ocp
-            key = (bool(exact), ocp.compile, ocp.cache_dir, ocp.structure_key)
+            key = self._memo_key(exact)
             if key not in _ONE_STAGE:
                 symbolic = self.symbolic(exact)
                 # the lanes library first: a large function's background build of it then starts before the
@@ -326,7 +334,6 @@ class BatchedDerivatives:
             else:
                 _load_published(key)
             stage, term, self.patterns[exact], libraries, _ = _ONE_STAGE[key]
-            self._lanes_key[exact] = key
             ocp.libraries.update(libraries)
             self._compiled[exact] = (stage, term)
         return self._compiled[exact]
@@ -336,7 +343,7 @@ class BatchedDerivatives:
         outputs) of the compiled one-stage derivative function, when there is one: built with it, or published
         since by a background build; None otherwise (``compile: false``, lanes off, or not yet built)."""
         self.one_stage(exact)
-        key = self._lanes_key[exact]
+        key = self._memo_key(exact)
         lib, inputs, work = _LANES.get(key, (None, None, 0))
         if lib is None and inputs is not None:
             lib = lanes.published(inputs, self.ocp.cache_dir)

@@ -35,6 +35,7 @@ from numba import njit, prange, types
 from numba.extending import intrinsic
 
 from problems import codegen
+from problems.lanes import symbol as lanes_symbol
 from problems.ocp import OCP
 from solvers import iddp_kernels as kernels
 
@@ -94,16 +95,16 @@ class CFunctions:
         lanes = {k: v for k, v in (("stage_der", stage_lanes), ("stage_val", value_lanes)) if v}
         libs = set(map(str, paths.values())) | {str(lib) for lib, _ in lanes.values()}
         self._libraries = {p: ctypes.CDLL(p) for p in libs}
-        # the lanes functions (`problems.lanes`: n stages per call) of the stage derivatives and values, 0 for none
-        lanes_addresses = {k: function_address(self._libraries[str(lib)], f"{fns[k].name()}_lanes")
-                           for k, (lib, _) in lanes.items()}
         # the functions go to the loops as plain addresses: an integer argument costs numba's dispatcher nothing
-        # to type, a first-class function object about 25 µs per call; the stage values' as (scalar, lanes)
-        self.addresses = tuple(
-            (function_address(self._libraries[str(paths[k])], fns[k].name()), lanes_addresses.get(k, 0))
-            if k == "stage_val" else function_address(self._libraries[str(paths[k])], fns[k].name()) for k in order)
-        #: the stage derivatives' lanes function, 0 when there is none
-        self.lanes_address = lanes_addresses.get("stage_der", 0)
+        # to type, a first-class function object about 25 µs per call. The stage functions (derivatives and
+        # values) as a pair: theirs and their lanes function's (`problems.lanes`: n stages per call; 0 for none)
+        address = {k: function_address(self._libraries[str(paths[k])], fns[k].name()) for k in order}
+        for k in ("stage_der", "stage_val"):
+            if k in address:
+                lane = lanes.get(k)
+                address[k] = (address[k], function_address(self._libraries[str(lane[0])], lanes_symbol(fns[k]))
+                              if lane else 0)
+        self.addresses = tuple(address[k] for k in order)
         work = max([1] + [f.sz_w() for f in fns.values()] + [size for _, size in lanes.values()])
         #: the pointer and work arrays, in the loops' argument order: argp, resp, iw, w
         self.buffers = (np.zeros(max(f.sz_arg() for f in fns.values()), np.uintp),
@@ -113,14 +114,13 @@ class CFunctions:
         self._pools: dict[int, tuple] = {}
 
     def pool(self, threads: int) -> tuple:
-        """One set of pointer and work arrays per thread, as rows ``(argp, resp, iw, w)``, and the lanes function's
-        address (`lanes_address`, in a one-entry array): `_derivatives` evaluates the stages on ``threads``
-        threads when it has more than one row (kept per count); one thread is `buffers` itself."""
+        """One set of pointer and work arrays per thread, as rows ``(argp, resp, iw, w)``: `_derivatives`
+        evaluates the stages on ``threads`` threads when it has more than one row (kept per count); one thread
+        is `buffers` itself."""
         if threads == 1:
-            return (*(b[None, :] for b in self.buffers), np.array([self.lanes_address], np.int64))
+            return tuple(b[None, :] for b in self.buffers)
         if threads not in self._pools:
-            self._pools[threads] = (*(np.zeros((threads, b.size), b.dtype) for b in self.buffers),
-                                    np.array([self.lanes_address], np.int64))
+            self._pools[threads] = tuple(np.zeros((threads, b.size), b.dtype) for b in self.buffers)
         return self._pools[threads]
 
 
@@ -261,39 +261,42 @@ def _packed(P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H) -> bool:
 
 
 @njit(cache=True)
-def _stage_derivatives(f_sd, f_lanes, argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H, lo,
-                       hi) -> bool:
-    """The one-stage derivative function at stages ``lo … hi-1``, on one set of pointer and work arrays: one call
-    of its lanes function ``f_lanes`` (`problems.lanes`, the same outputs) when there is one (nonzero), else
-    one call per stage."""
+def _stage_derivatives(f_sd, argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H, lo, hi) -> bool:
+    """The one-stage derivative function at stages ``lo … hi-1``, on one set of pointer and work arrays: ``f_sd``
+    is (its address, its lanes function's), one call of the lanes function (`problems.lanes`, the same outputs)
+    when there is one (nonzero), else one call per stage."""
+    f_one, f_lanes = f_sd
     if hi <= lo:
         return True
     if f_lanes != 0 and _packed(P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H):
-        argp[0], argp[1], argp[2] = xs[lo].ctypes.data, us[lo].ctypes.data, xs[lo + 1].ctypes.data
-        argp[3], argp[4] = P[lo].ctypes.data, lams[lo].ctypes.data
-        resp[0], resp[1], resp[2], resp[3] = costs[lo:].ctypes.data, lx[lo].ctypes.data, lu[lo].ctypes.data, c[lo].ctypes.data
-        resp[4], resp[5], resp[6], resp[7] = Cx[lo].ctypes.data, Cu[lo].ctypes.data, Cy[lo].ctypes.data, H[lo].ctypes.data
+        _point_at_stage(lo, argp, resp, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H)
         return _casadi_call_n(f_lanes, argp.ctypes.data, resp.ctypes.data, iw.ctypes.data, w.ctypes.data, hi - lo) == 0
     ok = True
     for t in range(lo, hi):
-        argp[0], argp[1], argp[2] = xs[t].ctypes.data, us[t].ctypes.data, xs[t + 1].ctypes.data
-        argp[3], argp[4] = P[t].ctypes.data, lams[t].ctypes.data
-        resp[0], resp[1], resp[2], resp[3] = costs[t:].ctypes.data, lx[t].ctypes.data, lu[t].ctypes.data, c[t].ctypes.data
-        resp[4], resp[5], resp[6], resp[7] = Cx[t].ctypes.data, Cu[t].ctypes.data, Cy[t].ctypes.data, H[t].ctypes.data
-        ok = _call(f_sd, argp, resp, iw, w) and ok
+        _point_at_stage(t, argp, resp, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H)
+        ok = _call(f_one, argp, resp, iw, w) and ok
     return ok
+
+
+@njit(cache=True)
+def _point_at_stage(t, argp, resp, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H) -> None:
+    """The stage derivative function's argument and result pointers at stage t (the first of a lanes call's)."""
+    argp[0], argp[1], argp[2] = xs[t].ctypes.data, us[t].ctypes.data, xs[t + 1].ctypes.data
+    argp[3], argp[4] = P[t].ctypes.data, lams[t].ctypes.data
+    resp[0], resp[1], resp[2], resp[3] = costs[t:].ctypes.data, lx[t].ctypes.data, lu[t].ctypes.data, c[t].ctypes.data
+    resp[4], resp[5], resp[6], resp[7] = Cx[t].ctypes.data, Cu[t].ctypes.data, Cy[t].ctypes.data, H[t].ctypes.data
 
 
 @njit(cache=True, parallel=True)
 def _stage_derivatives_threaded(f_sd, pool, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H) -> bool:
     """`_stage_derivatives` with the stages cut into one contiguous block per row of ``pool``, the blocks on
     numba's threads. A stage's outputs depend on its inputs only, so they are the one-thread outputs bit for bit."""
-    ARG, RES, IW, W, lanes = pool
+    ARG, RES, IW, W = pool
     n, N = ARG.shape[0], us.shape[0]
     oks = np.ones(n, np.bool_)
     for j in prange(n):
-        oks[j] = _stage_derivatives(f_sd, lanes[0], ARG[j], RES[j], IW[j], W[j], P, xs, us, lams, costs, lx, lu, c,
-                                    Cx, Cu, Cy, H, (N * j) // n, (N * (j + 1)) // n)
+        oks[j] = _stage_derivatives(f_sd, ARG[j], RES[j], IW[j], W[j], P, xs, us, lams, costs, lx, lu, c, Cx, Cu,
+                                    Cy, H, (N * j) // n, (N * (j + 1)) // n)
     return oks.all()
 
 
@@ -305,8 +308,8 @@ def _derivatives(f_sd, f_td, argp, resp, iw, w, pool, P, pT, xs, us, lams, lamT,
     if pool[0].shape[0] > 1:
         ok = _stage_derivatives_threaded(f_sd, pool, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H)
     else:
-        ok = _stage_derivatives(f_sd, pool[4][0], argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy,
-                                H, 0, us.shape[0])
+        ok = _stage_derivatives(f_sd, argp, resp, iw, w, P, xs, us, lams, costs, lx, lu, c, Cx, Cu, Cy, H, 0,
+                                us.shape[0])
     argp[0], argp[1], argp[2] = xs[us.shape[0]].ctypes.data, pT.ctypes.data, lamT.ctypes.data
     resp[0] = blob.ctypes.data
     return _call(f_td, argp, resp, iw, w) and ok
@@ -329,14 +332,11 @@ def _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, alpha, xs, dxs, us, dus,
     f_val, f_val_lanes = f_sv  # the stage values' function and its lanes function (0: none)
     if f_val_lanes != 0 and xt.flags.c_contiguous and ut.flags.c_contiguous and P.flags.c_contiguous \
             and vals.flags.c_contiguous:
-        argp[0], argp[1], argp[2], argp[3] = xt[0].ctypes.data, ut[0].ctypes.data, xt[1].ctypes.data, P[0].ctypes.data
-        resp[0] = vals[0].ctypes.data
+        _point_at_values(0, argp, resp, P, xt, ut, vals)
         ok = _casadi_call_n(f_val_lanes, argp.ctypes.data, resp.ctypes.data, iw.ctypes.data, w.ctypes.data, N) == 0 and ok
     else:
         for t in range(N):
-            argp[0], argp[1], argp[2], argp[3] = xt[t].ctypes.data, ut[t].ctypes.data, xt[t + 1].ctypes.data, \
-                P[t].ctypes.data
-            resp[0] = vals[t].ctypes.data
+            _point_at_values(t, argp, resp, P, xt, ut, vals)
             ok = _call(f_val, argp, resp, iw, w) and ok
     for t in range(N):
         tcosts[t] = vals[t, 0]
@@ -347,6 +347,13 @@ def _trial(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, alpha, xs, dxs, us, dus,
     for i in range(tcT.shape[0]):
         tcT[i] = tvals[1 + i]
     return ok
+
+
+@njit(cache=True)
+def _point_at_values(t, argp, resp, P, xt, ut, vals) -> None:
+    """The stage value function's argument and result pointers at stage t (the first of a lanes call's)."""
+    argp[0], argp[1], argp[2], argp[3] = xt[t].ctypes.data, ut[t].ctypes.data, xt[t + 1].ctypes.data, P[t].ctypes.data
+    resp[0] = vals[t].ctypes.data
 
 
 @njit(cache=True)
