@@ -168,14 +168,14 @@ def first_prepare(solver: str):
     elapsed = time.perf_counter() - t0
     if elapsed > FIRST_PREPARE_NOTICE_S:  # a fresh checkout's first run compiles silently otherwise
         print(f"[prepare] the first {solver} solve of this process took {elapsed:.0f} s to prepare: compiling its "
-              f"numba loops (cached in __pycache__ for later runs), C builds ([codegen] lines), or waiting for "
+              f"numba loops (cached for later runs of these sources: solvers/numba_cache.py), C builds ([codegen] lines), or waiting for "
               f"another process doing so", file=sys.stderr, flush=True)
 
 
 def _numba_cache_id() -> str:
-    """Which numba cache this checkout's loops load (``NUMBA_CACHE_DIR``, else ``__pycache__`` next to the
-    sources): only processes sharing that cache wait for one another's first prepare; another checkout
-    compiles its own."""
+    """Which numba cache this checkout's loops load (``NUMBA_CACHE_DIR``, which `solvers/numba_cache.py` sets to a
+    directory keyed on the solver sources): only processes sharing that cache wait for one another's first
+    prepare; another checkout, or another version of the sources, compiles its own."""
     where = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).resolve().parent)
     return hashlib.sha256(where.encode()).hexdigest()[:12]
 

@@ -421,6 +421,31 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
 
 
 @njit(cache=True, fastmath=False)
+def _affine_rows(b, G, t, x, out, n):
+    """``out[t, r] = b[t, r] + Σ_q G[t, r, q] x[q]`` for r < n, q ascending. Four rows per pass: each row's sum is
+    its own chain of additions in the one-row order (the same value bit for bit), and the four chains overlap
+    instead of each waiting on its previous addition."""
+    m = x.shape[0]
+    r = 0
+    while r + 3 < n:
+        s0, s1, s2, s3 = b[t, r], b[t, r + 1], b[t, r + 2], b[t, r + 3]
+        for q in range(m):
+            xq = x[q]
+            s0 += G[t, r, q] * xq
+            s1 += G[t, r + 1, q] * xq
+            s2 += G[t, r + 2, q] * xq
+            s3 += G[t, r + 3, q] * xq
+        out[r], out[r + 1], out[r + 2], out[r + 3] = s0, s1, s2, s3
+        r += 4
+    while r < n:
+        s = b[t, r]
+        for q in range(m):
+            s += G[t, r, q] * x[q]
+        out[r] = s
+        r += 1
+
+
+@njit(cache=True, fastmath=False)
 def linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT):
     """Eq. (13) into preallocated arrays."""
     N, nu = k.shape
@@ -429,21 +454,9 @@ def linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dl
     for j in range(ndx):
         dxs[0, j] = dx0[j]
     for t in range(N):
-        for p in range(nu):
-            s = k[t, p]
-            for q in range(ndx):
-                s += K[t, p, q] * dxs[t, q]
-            dus[t, p] = s
-        for i in range(nc):
-            s = xi[t, i]
-            for q in range(ndx):
-                s += Xi[t, i, q] * dxs[t, q]
-            dlams[t, i] = s
-        for p in range(ndx):
-            s = a[t, p]
-            for q in range(ndx):
-                s += A[t, p, q] * dxs[t, q]
-            dxs[t + 1, p] = s
+        _affine_rows(k, K, t, dxs[t], dus[t], nu)
+        _affine_rows(xi, Xi, t, dxs[t], dlams[t], nc)
+        _affine_rows(a, A, t, dxs[t], dxs[t + 1], ndx)
     for i in range(xiT.shape[0]):
         s = xiT[i]
         for q in range(ndx):
@@ -477,30 +490,73 @@ def _row_step(Cx, Cu, Cy, t, i, dxs, dus):
 
 
 @njit(cache=True, fastmath=False)
+def _row_steps(Cx, Cu, Cy, t, dxs, dus, out):
+    """`_row_step` of every row i into ``out[i]``, four rows per pass: each row's sum keeps its own chain of
+    additions in `_row_step`'s order (the same value bit for bit); the four chains overlap."""
+    nc, ndx, nu = Cx.shape[1], Cx.shape[2], Cu.shape[2]
+    i = 0
+    while i + 3 < nc:
+        s0, s1, s2, s3 = 0.0, 0.0, 0.0, 0.0
+        for j in range(ndx):
+            x0, x1 = dxs[t, j], dxs[t + 1, j]
+            s0 += Cx[t, i, j] * x0 + Cy[t, i, j] * x1
+            s1 += Cx[t, i + 1, j] * x0 + Cy[t, i + 1, j] * x1
+            s2 += Cx[t, i + 2, j] * x0 + Cy[t, i + 2, j] * x1
+            s3 += Cx[t, i + 3, j] * x0 + Cy[t, i + 3, j] * x1
+        for j in range(nu):
+            v = dus[t, j]
+            s0 += Cu[t, i, j] * v
+            s1 += Cu[t, i + 1, j] * v
+            s2 += Cu[t, i + 2, j] * v
+            s3 += Cu[t, i + 3, j] * v
+        out[i], out[i + 1], out[i + 2], out[i + 3] = s0, s1, s2, s3
+        i += 4
+    while i < nc:
+        out[i] = _row_step(Cx, Cu, Cy, t, i, dxs, dus)
+        i += 1
+
+
+@njit(cache=True, fastmath=False)
 def lagrangian_gradient_inf(lx, lu, Cx, Cu, Cy, hx, CT, lams, lamT):
-    """‖∇_{x_1..x_N, u} L‖∞ without forming the gradient arrays (NaN if an entry is not finite)."""
+    """‖∇_{x_1..x_N, u} L‖∞ without forming the gradient arrays (NaN if an entry is not finite).
+
+    Each entry is its sum in a fixed order: ℓ_u + Σᵢ C_u[i]λᵢ, and (0 + Σᵢ C_y(t)[i]λ_t,i) + ℓ_x(t+1) +
+    Σᵢ C_x(t+1)[i]λ_{t+1},i (or h_x + C_Nᵀλ_N at the end), i ascending; a stage's entries are accumulated together,
+    one constraint row at a time over contiguous columns (the same sums, vectorized)."""
     N, nc, ndx = Cx.shape
     nu = Cu.shape[2]
+    gu = np.empty(nu)
+    gx = np.empty(ndx)
     worst = 0.0
     for t in range(N):
         for j in range(nu):
-            s = lu[t, j]
-            for i in range(nc):
-                s += Cu[t, i, j] * lams[t, i]
-            worst = _inf_update(worst, s)
+            gu[j] = lu[t, j]
         for j in range(ndx):  # ∇_{x_{t+1}} L = C_y(t)ᵀλ_t + [C_x(t+1)ᵀλ_{t+1} + ℓ_x(t+1) | terminal]
-            s = 0.0
+            gx[j] = 0.0
+        for i in range(nc):
+            li = lams[t, i]
+            for j in range(nu):
+                gu[j] += Cu[t, i, j] * li
+            for j in range(ndx):
+                gx[j] += Cy[t, i, j] * li
+        if t + 1 < N:
+            for j in range(ndx):
+                gx[j] += lx[t + 1, j]
             for i in range(nc):
-                s += Cy[t, i, j] * lams[t, i]
-            if t + 1 < N:
-                s += lx[t + 1, j]
-                for i in range(nc):
-                    s += Cx[t + 1, i, j] * lams[t + 1, i]
-            else:
-                s += hx[j]
-                for i in range(CT.shape[0]):
-                    s += CT[i, j] * lamT[i]
-            worst = _inf_update(worst, s)
+                li = lams[t + 1, i]
+                for j in range(ndx):
+                    gx[j] += Cx[t + 1, i, j] * li
+        else:
+            for j in range(ndx):
+                gx[j] += hx[j]
+            for i in range(CT.shape[0]):
+                li = lamT[i]
+                for j in range(ndx):
+                    gx[j] += CT[i, j] * li
+        for j in range(nu):
+            worst = _inf_update(worst, gu[j])
+        for j in range(ndx):
+            worst = _inf_update(worst, gx[j])
     return worst
 
 
@@ -580,11 +636,13 @@ def merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs
     N, nc, ndx = Cx.shape
     nu = Cu.shape[2]
     s, dual = 0.0, 0.0
+    steps = np.empty(nc)  # the rows of C_x δx_t + C_u δu_t + C_y δx_{t+1}
     for t in range(N):
         for j in range(ndx):
             s += lx[t, j] * dxs[t, j]
         for j in range(nu):
             s += lu[t, j] * dus[t, j]
+        _row_steps(Cx, Cu, Cy, t, dxs, dus, steps)
         for i in range(nc):
             pi = lam_k[t, i] + mu * c[t, i]
             if pdal:
@@ -593,7 +651,7 @@ def merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs
                 dual += r * dlams[t, i]
             if pi == 0.0:
                 continue
-            s += pi * _row_step(Cx, Cu, Cy, t, i, dxs, dus)
+            s += pi * steps[i]
     for j in range(ndx):
         g = hx[j]
         for i in range(CT.shape[0]):
