@@ -20,8 +20,8 @@ and drops their results.
 
 gcc's register allocation grows faster than the function, so the algorithm is cut into functions of `CHUNK`
 operations (values crossing a cut go through the work array) spread over `FILES` sources compiled side by
-side: Solo-8's exact stage derivatives (234 744 operations) build in about 27 s on 2 cores and run about 4.5x
-faster per stage than the scalar ``-O2`` library (27 against 120 µs, AVX2).
+side: Solo-8's exact stage derivatives (234 744 operations) build in about 46 s on 2 cores at `OPT_FLAGS` and run
+about 5x faster per stage than the scalar ``-O2`` library (about 23 against 120 µs, AVX2).
 """
 from __future__ import annotations
 
@@ -43,8 +43,11 @@ LANES = 4
 CHUNK = 3000
 #: C sources compiled side by side (the machine's 2 cores)
 FILES = 2
-#: the optimization level: -O1 (Solo-8: 27 s to build, 27 µs a stage; -O2: 40 s, 24 µs)
-OPT_FLAGS = "-O1"
+#: the optimization level. Measured 2026-12-22, background builds on the 2 cores: Solo-8 -O1 26 s, -O2 46 s;
+#: Solo-12 -O1 38 s, -O2 59 s. -O2's derivatives are 10-16 % faster (Solo-8 1.25-1.35 -> 1.12-1.13 ms, Solo-12 2.72-2.75
+#: -> 2.42-2.44 ms for all stages) and its iterations 5-8 %; those builds run once per machine, off the first run's
+#: path. A small function's is on it: the UR5's exact stage derivatives build in 6.5 s at -O2 (2-5 s at -O1)
+OPT_FLAGS = "-O2"
 #: version of the generated code (part of the cache key: a change rebuilds every lanes library)
 GENERATOR = 1
 
