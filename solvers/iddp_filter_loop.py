@@ -22,7 +22,7 @@ from solvers import iddp_kernels as kernels
 from solvers.feasibility_restoration import FeasibilityRestoration
 from solvers.filter_line_search import FilterLineSearch
 from solvers.iddp_loop import (C_FAILED, MAX_ITER, RESTORATION_FAILED, RHO_EXCEEDED, RUNNING, _call,
-                               _derivatives, _pymax, _trial, armijo_search, bcl_start, iteration_head,
+                               _derivatives, _pymax, _trial, armijo_search, bcl_start, filled, iteration_head,
                                proximal_center, rho_after_step, step_constants, step_multipliers, write_row)
 
 
@@ -61,7 +61,7 @@ class FilterBuffers:
 
     def __init__(self, shape, nz: int, max_iter: int):
         N, nx, ndx, nu, nc, nT = shape
-        e, z = np.empty, np.zeros
+        e, z = filled, np.zeros
         # a correction's k, a, ξ, ξ_N (its K, A, Ξ, Ξ_N are the step's), and the step's stage factors and M_wx
         # (`iddp_kernels.backward_vector_pass`)
         nw = nu + ndx

@@ -80,6 +80,13 @@ def unsupported(ocp: OCP, opt, clock=None) -> str | None:
     return next((why for cond, why in checks if cond), None)
 
 
+def filled(shape) -> np.ndarray:
+    """An array of NaN for a loop's buffers: written once here, so its pages are mapped when it is made (before a
+    timed solve; an ``np.empty`` array's are mapped at its first write, inside the solve: page faults on Solo's
+    megabytes of gains and stage factors), and a read before any write shows as NaN."""
+    return np.full(shape, np.nan)
+
+
 class CFunctions:
     """Compiled CasADi functions as the compiled loops call them: their addresses in ``order``, and one set of
     pointer and work arrays that serves them all (they are called one after another). ``fns``/``paths``: the
@@ -139,7 +146,7 @@ class CompiledLoop:
                             ("stage_der", "term_der", "stage_val", "term_val", "integrate", "difference"), stage_lanes,
                             vals.lanes)
         nz = 2 * ndx + nu
-        e = np.empty
+        e = filled
         self.problem = (np.ascontiguousarray(ocp.stage_params, float), np.ascontiguousarray(ocp.terminal_params, float),
                         np.ascontiguousarray(ocp.x0, float))
         # derivatives (eq. 9): ℓ, ℓ_x, ℓ_u, c, C_x, C_u, C_y, H per stage; the terminal blob [h, h_x, c_N, C_N, h_xx]
