@@ -170,23 +170,28 @@ def _terminal_gradient(hx, cT, CT, lamT, lamT_k, mu, xiT, Vx):
 
 
 @njit(cache=True, fastmath=False)
-def _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx):
-    """Stage t's ĉ = c − (λ − λᵏ)/μ, C_w = [C_u C_y], Q_x = ℓ_x + C_xᵀλ, and its rows with a nonzero (u, y) part
-    (``rows``) and x part (``xrows``): ``(len(rows), len(xrows))``."""
+def _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx, nzw, nw_of):
+    """Stage t's ĉ = c − (λ − λᵏ)/μ, C_w = [C_u C_y], Q_x = ℓ_x + C_xᵀλ, its rows with a nonzero (u, y) part
+    (``rows``) and x part (``xrows``), and each row's nonzero columns of C_w, ascending, ``nzw[i, :nw_of[i]]``:
+    ``(len(rows), len(xrows))``. The loops over a row's p that skipped C_w's zeros with a test per entry run over
+    that list instead: the same terms in the same order, without a hard-to-predict branch per entry (C_w is 2-15 %
+    nonzero; 6-9 % of a backward pass on Solo)."""
     nc, ndx = Cx.shape[1], Cx.shape[2]
     nu = Cu.shape[2]
     nr = 0
     nxr = 0
     for i in range(nc):
         chat[i] = c[t, i] - (lams[t, i] - lam_k[t, i]) / mu
-        # copies, then counts of nonzeros: no branch inside the loops
+        # copies, then the nonzeros listed and counted: no branch inside the loops
         nz = 0
         for j in range(nu):
             Cw[i, j] = Cu[t, i, j]
         for j in range(ndx):
             Cw[i, nu + j] = Cy[t, i, j]
         for j in range(nu + ndx):
+            nzw[i, nz] = j
             nz += Cw[i, j] != 0.0
+        nw_of[i] = nz
         if nz:
             rows[nr] = i
             nr += 1
@@ -208,7 +213,7 @@ def _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx
 
 
 @njit(cache=True, fastmath=False)
-def _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, R):
+def _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, nzw, nw_of, R):
     """``R[:, 0] = [ℓ_u; V_x] + Σᵢ C_wᵢᵀ(λᵢ + μ ĉᵢ)`` over the rows with a (u, y) part: the right-hand side of stage t's
     condensed system (eq. 17), ``Vx`` the next stage's value gradient."""
     nu, nw = lu.shape[1], R.shape[0]
@@ -217,14 +222,13 @@ def _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, R):
     for r in range(nr):
         i = rows[r]
         wi = lams[t, i] + mu * chat[i]
-        for p in range(nw):
-            cip = Cw[i, p]
-            if cip != 0.0:
-                R[p, 0] += cip * wi
+        for b in range(nw_of[i]):
+            p = nzw[i, b]
+            R[p, 0] += Cw[i, p] * wi
 
 
 @njit(cache=True, fastmath=False)
-def _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, Mwx, mu, k, a, xi, Vx):
+def _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, nzw, nw_of, Mwx, mu, k, a, xi, Vx):
     """From the solution ``R[:, 0]`` (negated): stage t's k, a and ξ = μ(ĉ + C_w R[:, 0]), and its value gradient
     ``V_x = Q_x + μ C_xᵀĉ + M_wxᵀ R[:, 0]`` into ``Vx``."""
     nu, ndx, nc = k.shape[1], a.shape[1], chat.shape[0]
@@ -233,33 +237,12 @@ def _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, Mwx, mu, k, a, xi, V
         k[t, p] = R[p, 0]
     for p in range(ndx):
         a[t, p] = R[nu + p, 0]
-    i = 0
-    while i + 3 < nc:  # four rows at a time: independent sums, each in ascending p (as one row at a time)
-        s0, s1, s2, s3 = chat[i], chat[i + 1], chat[i + 2], chat[i + 3]
-        for p in range(nw):
-            r = R[p, 0]
-            c0, c1, c2, c3 = Cw[i, p], Cw[i + 1, p], Cw[i + 2, p], Cw[i + 3, p]
-            if c0 != 0.0:
-                s0 += c0 * r
-            if c1 != 0.0:
-                s1 += c1 * r
-            if c2 != 0.0:
-                s2 += c2 * r
-            if c3 != 0.0:
-                s3 += c3 * r
-        xi[t, i] = mu * s0
-        xi[t, i + 1] = mu * s1
-        xi[t, i + 2] = mu * s2
-        xi[t, i + 3] = mu * s3
-        i += 4
-    while i < nc:
+    for i in range(nc):
         s = chat[i]
-        for p in range(nw):
-            cip = Cw[i, p]
-            if cip != 0.0:
-                s += cip * R[p, 0]
+        for b in range(nw_of[i]):
+            p = nzw[i, b]
+            s += Cw[i, p] * R[p, 0]
         xi[t, i] = mu * s
-        i += 1
     for j in range(ndx):
         Vx[j] = Qx[j]
     for r in range(nxr):
@@ -290,14 +273,16 @@ def backward_vector_pass(lx, lu, c, Cx, Cu, Cy, hx, cT, CT, lams, lam_k, lamT, l
     Qx = np.empty(ndx)
     rows = np.empty(nc, np.int64)
     xrows = np.empty(nc, np.int64)
+    nzw = np.empty((nc, nw), np.int64)
+    nw_of = np.empty(nc, np.int64)
     ps, fs = np.empty(nw, np.int64), np.empty(nw)
     for t in range(N - 1, -1, -1):
-        nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx)
-        _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, R)
+        nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx, nzw, nw_of)
+        _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, nzw, nw_of, R)
         cho_solve_rows(Ls[t], R, nw, 1, ps, fs)
         for p in range(nw):
             R[p, 0] = -R[p, 0]
-        _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, Mwxs[t], mu, k, a, xi, Vx)
+        _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, nzw, nw_of, Mwxs[t], mu, k, a, xi, Vx)
 
 
 @njit(cache=True, fastmath=False)
@@ -337,6 +322,8 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
     chat = np.empty(nc)
     R = np.empty((nw, 1 + ndx))  # [mw | Mwx], overwritten by the solution
     Qx = np.empty(ndx)
+    nzw = np.empty((nc, nw), np.int64)
+    nw_of = np.empty(nc, np.int64)
     rows = np.empty(nc, np.int64)  # constraint rows with a nonzero (u, y) part at this stage
     xrows = np.empty(nc, np.int64)  # rows with a nonzero x part
     ps = np.empty(nw, np.int64)  # the workspace of `cho_solve_rows`
@@ -345,7 +332,7 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
         Ht = H[t]
         M = Ls[t if keep else 0]
         Mwx = Mwxs[t if keep else 0]
-        nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx)
+        nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx, nzw, nw_of)
         # condensed matrix, as rank-one updates over the active rows (inactive path rows are all-zero; structural
         # zeros of C_w, e.g. F_y = −I, are skipped), and right-hand sides; R[:, 0] reads V_x of stage t + 1
         for p in range(nw):
@@ -358,15 +345,14 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
                 M[nu + p, nu + q] += Vxx[p, q]
         for r in range(nr):
             i = rows[r]
-            for p in range(nw):
-                cip = Cw[i, p]
-                if cip != 0.0:
-                    f = mu * cip
-                    for q in range(p + 1):
-                        M[p, q] += f * Cw[i, q]
-                    for q in range(ndx):
-                        Mwx[p, q] += f * Cx[t, i, q]
-        _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, R)
+            for b in range(nw_of[i]):
+                p = nzw[i, b]
+                f = mu * Cw[i, p]
+                for q in range(p + 1):
+                    M[p, q] += f * Cw[i, q]
+                for q in range(ndx):
+                    Mwx[p, q] += f * Cx[t, i, q]
+        _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, nzw, nw_of, R)
         for p in range(nw):
             M[p, p] += rho
             for q in range(ndx):
@@ -386,15 +372,15 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
         for i in range(nc):
             for q in range(ndx):
                 Xi[t, i, q] = Cx[t, i, q]
-            for p in range(nw):
+            for b in range(nw_of[i]):
+                p = nzw[i, b]
                 cip = Cw[i, p]
-                if cip != 0.0:
-                    for q in range(ndx):
-                        Xi[t, i, q] += cip * R[p, 1 + q]
+                for q in range(ndx):
+                    Xi[t, i, q] += cip * R[p, 1 + q]
             for q in range(ndx):
                 Xi[t, i, q] *= mu
         # value function of stage t: V_x (with k, a, ξ) from R[:, 0], V_xx from the gains' matrix part
-        _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, Mwx, mu, k, a, xi, Vx)
+        _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, nzw, nw_of, Mwx, mu, k, a, xi, Vx)
         for j in range(ndx):
             for l in range(ndx):
                 Vxx[j, l] = Ht[j, l]
