@@ -18,10 +18,10 @@ from numba import njit
 def cholesky_inplace(M, n):
     """Lower Cholesky factor in the lower triangle of M; False when M is not positive definite.
 
-    Column j's entries below the diagonal are computed four rows at a time: each entry is still its own
-    ``M[i, j] − Σ_p M[i, p] M[j, p]`` in ascending p, divided by the diagonal (the same value bit for bit as
-    one row at a time), but the four running sums are independent, so they overlap instead of waiting on one
-    another's additions (about 1.5x faster on 48 x 48)."""
+    Column j's entries below the diagonal are computed eight (then four) rows at a time: each entry is still its
+    own ``M[i, j] − Σ_p M[i, p] M[j, p]`` in ascending p, divided by the diagonal (the same value bit for bit as
+    one row at a time), but the running sums are independent, so they overlap instead of waiting on one
+    another's additions (four rows: about 1.5x faster on 48 x 48; eight: 5 % more on 48 and 60)."""
     for j in range(n):
         s = M[j, j]
         for p in range(j):
@@ -31,6 +31,28 @@ def cholesky_inplace(M, n):
         d = np.sqrt(s)
         M[j, j] = d
         i = j + 1
+        while i + 7 < n:
+            s0, s1, s2, s3 = M[i, j], M[i + 1, j], M[i + 2, j], M[i + 3, j]
+            s4, s5, s6, s7 = M[i + 4, j], M[i + 5, j], M[i + 6, j], M[i + 7, j]
+            for p in range(j):
+                m = M[j, p]
+                s0 -= M[i, p] * m
+                s1 -= M[i + 1, p] * m
+                s2 -= M[i + 2, p] * m
+                s3 -= M[i + 3, p] * m
+                s4 -= M[i + 4, p] * m
+                s5 -= M[i + 5, p] * m
+                s6 -= M[i + 6, p] * m
+                s7 -= M[i + 7, p] * m
+            M[i, j] = s0 / d
+            M[i + 1, j] = s1 / d
+            M[i + 2, j] = s2 / d
+            M[i + 3, j] = s3 / d
+            M[i + 4, j] = s4 / d
+            M[i + 5, j] = s5 / d
+            M[i + 6, j] = s6 / d
+            M[i + 7, j] = s7 / d
+            i += 8
         while i + 3 < n:
             s0, s1, s2, s3 = M[i, j], M[i + 1, j], M[i + 2, j], M[i + 3, j]
             for p in range(j):
@@ -62,10 +84,28 @@ BLOCKED_SOLVE = 32
 def add_rows(D, i, S, ps, fs, k, m, s0):
     """``D[i, :m] += Σⱼ fs[j] S[ps[j], s0:s0 + m]`` for j = 0, …, k − 1, in that order for every entry.
 
-    Four source rows per pass over the destination row: each entry receives the same products in the same
-    order as with one row per pass (the same value bit for bit), but is loaded and stored a quarter as often.
+    Eight (then four) source rows per pass over the destination row: each entry receives the same products in
+    the same order as with one row per pass (the same value bit for bit), but is loaded and stored an eighth as
+    often (a backward pass on Solo: 4-6 % faster than with four).
     The row loops of the backward pass are written with it."""
     j = 0
+    while j + 7 < k:
+        p0, p1, p2, p3 = ps[j], ps[j + 1], ps[j + 2], ps[j + 3]
+        p4, p5, p6, p7 = ps[j + 4], ps[j + 5], ps[j + 6], ps[j + 7]
+        f0, f1, f2, f3 = fs[j], fs[j + 1], fs[j + 2], fs[j + 3]
+        f4, f5, f6, f7 = fs[j + 4], fs[j + 5], fs[j + 6], fs[j + 7]
+        for col in range(m):
+            d = D[i, col]
+            d += f0 * S[p0, s0 + col]
+            d += f1 * S[p1, s0 + col]
+            d += f2 * S[p2, s0 + col]
+            d += f3 * S[p3, s0 + col]
+            d += f4 * S[p4, s0 + col]
+            d += f5 * S[p5, s0 + col]
+            d += f6 * S[p6, s0 + col]
+            d += f7 * S[p7, s0 + col]
+            D[i, col] = d
+        j += 8
     while j + 3 < k:
         p0, p1, p2, p3 = ps[j], ps[j + 1], ps[j + 2], ps[j + 3]
         f0, f1, f2, f3 = fs[j], fs[j + 1], fs[j + 2], fs[j + 3]
