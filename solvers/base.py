@@ -168,8 +168,8 @@ def first_prepare(solver: str):
     elapsed = time.perf_counter() - t0
     if elapsed > FIRST_PREPARE_NOTICE_S:  # a fresh checkout's first run compiles silently otherwise
         print(f"[prepare] the first {solver} solve of this process took {elapsed:.0f} s to prepare: compiling its "
-              f"numba loops (cached for later runs of these sources: solvers/numba_cache.py), C builds ([codegen] lines), or waiting for "
-              f"another process doing so", file=sys.stderr, flush=True)
+              f"numba loops (cached for later runs of these sources: solvers/numba_cache.py), C builds "
+              f"([codegen] lines), or waiting for another process doing so", file=sys.stderr, flush=True)
 
 
 def _numba_cache_id() -> str:
