@@ -19,13 +19,11 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import os
 import sys
 import time
 from abc import ABC, abstractmethod
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable, ClassVar
 
 import numpy as np
@@ -176,8 +174,9 @@ def _numba_cache_id() -> str:
     """Which numba cache this checkout's loops load (``NUMBA_CACHE_DIR``, which `solvers/numba_cache.py` sets to a
     directory keyed on the solver sources): only processes sharing that cache wait for one another's first
     prepare; another checkout, or another version of the sources, compiles its own."""
-    where = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).resolve().parent)
-    return hashlib.sha256(where.encode()).hexdigest()[:12]
+    from solvers import numba_cache
+
+    return hashlib.sha256(str(numba_cache.cache_dir()).encode()).hexdigest()[:12]
 
 
 def options_from_dict(cls, d: dict | None, solver: str):
