@@ -32,19 +32,30 @@ class _LanesStages:
         self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
         self.xs, self.us = np.zeros((N + 1, sp.nx)), np.zeros((N, ocp.nu))
         self.lams, self.P = np.zeros((N, ocp.nc)), np.ascontiguousarray(ocp.stage_params, float)
-        self.outs = [np.empty((N, stage.nnz_out(j))) for j in range(stage.n_out())]
+        self.outs = [np.full((N, stage.nnz_out(j)), np.nan) for j in range(stage.n_out())]
         self._w = np.zeros(work)
         args = (self.xs, self.us, self.xs[1:], self.P, self.lams)
         self._argp = (ctypes.c_void_p * len(args))(*[a.ctypes.data for a in args])
         self._resp = (ctypes.c_void_p * len(self.outs))(*[o.ctypes.data for o in self.outs])
         self._N = N
+        # the lanes function does not store its constant +0.0 outputs (`problems.lanes.constant_zeros`), and the
+        # Python loop edits the returned arrays in place (row scaling, box rows): those entries are reset to +0.0
+        # before every call. Which they are: the entries a first call leaves NaN (a computed NaN among them is
+        # harmless, the call overwrites it)
+        self._call()
+        self._zeros = [np.isnan(o[0]) for o in self.outs]
+
+    def _call(self) -> None:
+        if self._fn(self._argp, self._resp, None, self._w.ctypes.data, self._N) != 0:
+            raise RuntimeError("the lanes function of the stage derivatives failed")
 
     def __call__(self, xs, us, lams) -> None:
         self.xs[:] = xs
         self.us[:] = us
         self.lams[:] = lams
-        if self._fn(self._argp, self._resp, None, self._w.ctypes.data, self._N) != 0:
-            raise RuntimeError("the lanes function of the stage derivatives failed")
+        for o, zero in zip(self.outs, self._zeros):
+            o[:, zero] = 0.0
+        self._call()
 
 
 class FusedDerivatives:

@@ -16,7 +16,10 @@ The C function has CasADi's signature, its last argument the number of stages::
 and evaluates stages ``0 … n−1``, stage ``s`` reading argument ``i`` at ``arg[i] + s·nnz_in(i)`` and writing
 result ``j`` at ``res[j] + s·nnz_out(j)`` (the per-stage rows of C-ordered arrays), with ``w`` a work array
 of `work_size` doubles. A last group with fewer than `LANES` stages repeats the last stage in the spare lanes
-and drops their results.
+and drops their results. An output that is the constant +0.0 (a structural zero of a densified matrix: 82 % of
+Solo-8's stage derivative outputs, 9 493 of 11 531) is not stored: the caller's output arrays hold +0.0 there
+(`constant_zeros` lists them), the value the function would store; the stores skipped make Solo-8's stage
+derivatives 13 % faster (1.14 -> 0.98 ms for 50 stages).
 
 gcc's register allocation grows faster than the function, so the algorithm is cut into functions of `CHUNK`
 operations (values crossing a cut go through the work array) spread over `FILES` sources compiled side by
@@ -34,6 +37,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from problems import codegen
 
@@ -49,7 +53,7 @@ FILES = 2
 #: path. A small function's is on it: the UR5's exact stage derivatives build in 6.5 s at -O2 (2-5 s at -O1)
 OPT_FLAGS = "-O2"
 #: version of the generated code (part of the cache key: a change rebuilds every lanes library)
-GENERATOR = 1
+GENERATOR = 2
 
 _OPS = {getattr(ca, k): k[3:] for k in dir(ca) if k.startswith("OP_")}
 _BINARY = {"ADD": "+", "SUB": "-", "MUL": "*", "DIV": "/"}
@@ -133,6 +137,29 @@ def _expression(op: str, v, const: float) -> str:
     }[op]()
 
 
+def _is_positive_zero(fn: ca.Function, algorithm: list, k: int) -> bool:
+    """Whether operation k of ``fn``'s algorithm is the constant +0.0."""
+    if algorithm[k][0] != "CONST":
+        return False
+    v = fn.instruction_constant(k)
+    return v == 0.0 and math.copysign(1.0, v) > 0.0
+
+
+def constant_zeros(fn: ca.Function) -> list[np.ndarray]:
+    """Per output of ``fn``, which of its nonzeros are the constant +0.0: the entries its lanes function does not
+    store (the caller's output arrays must hold +0.0 there)."""
+    masks = [np.zeros(fn.nnz_out(j), bool) for j in range(fn.n_out())]
+    algorithm = [(_OPS[fn.instruction_id(k)], fn.instruction_input(k), fn.instruction_output(k))
+                 for k in range(fn.n_instructions())]
+    current = {}
+    for k, (op, i, o) in enumerate(algorithm):
+        if op == "OUTPUT":
+            masks[o[0]][o[1]] = _is_positive_zero(fn, algorithm, current[i[0]])
+        else:
+            current[o[0]] = k
+    return masks
+
+
 def sources(fn: ca.Function, name: str) -> list[str]:
     """C sources of the lanes function ``name`` of ``fn``: the entry point first, then the chunks' files."""
     why = unsupported_operation(fn)
@@ -163,6 +190,8 @@ def sources(fn: ca.Function, name: str) -> list[str]:
                 return f"t{d}" if d // CHUNK == c else f"W[{algorithm[d][2][0]}]"
 
             if op == "OUTPUT":
+                if _is_positive_zero(fn, algorithm, operands[k][0]):
+                    continue  # the caller's array holds +0.0 there
                 body.append("  " + " ".join(f"r[{o[0] * LANES + l}][{o[1]}] = {v(0)}[{l}];" for l in range(LANES)))
                 continue
             if op == "INPUT":

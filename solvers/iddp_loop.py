@@ -87,6 +87,13 @@ def filled(shape) -> np.ndarray:
     return np.full(shape, np.nan)
 
 
+def zeroed(shape) -> np.ndarray:
+    """An array of +0.0 for the outputs of a lanes function (`problems.lanes`), which does not store the entries
+    that are the constant +0.0 (`problems.lanes.constant_zeros`): they are written here, pages mapped as by
+    `filled`."""
+    return np.full(shape, 0.0)
+
+
 class CFunctions:
     """Compiled CasADi functions as the compiled loops call them: their addresses in ``order``, and one set of
     pointer and work arrays that serves them all (they are called one after another). ``fns``/``paths``: the
@@ -152,13 +159,15 @@ class CompiledLoop:
         # derivatives (eq. 9): ℓ, ℓ_x, ℓ_u, c, C_x, C_u, C_y, H per stage; the terminal blob [h, h_x, c_N, C_N, h_xx]
         blob = e(1 + ndx + nT + nT * ndx + ndx * ndx)
         _, hx, cT, CT, hxx = np.split(blob, np.cumsum([1, ndx, nT, nT * ndx]))
-        self.derivs = (e(N), e((N, ndx)), e((N, nu)), e((N, nc)), e((N, nc, ndx)), e((N, nc, nu)), e((N, nc, ndx)),
-                       e((N, nz, nz)), blob, hx, cT, CT.reshape(nT, ndx), hxx.reshape(ndx, ndx))
+        # the stage arrays are the lanes function's outputs: +0.0 where it stores nothing
+        z = zeroed
+        self.derivs = (z(N), z((N, ndx)), z((N, nu)), z((N, nc)), z((N, nc, ndx)), z((N, nc, nu)), z((N, nc, ndx)),
+                       z((N, nz, nz)), blob, hx, cT, CT.reshape(nT, ndx), hxx.reshape(ndx, ndx))
         self.gains = (e((N, nu)), e((N, nu, ndx)), e((N, ndx)), e((N, ndx, ndx)), e((N, nc)), e((N, nc, ndx)),
                       e(nT), e((nT, ndx)))
         self.step = (e((N + 1, ndx)), e((N, nu)), e((N, nc)), e(nT))
         # a trial point and its values: x_t, u_t, [ℓ; c] per stage, ℓ and c apart, [h; c_N], c_N, α·δx_t
-        self.trial = (e((N + 1, nx)), e((N, nu)), e((N, 1 + nc)), e(N), e((N, nc)), e(1 + nT), e(nT), e(ndx))
+        self.trial = (e((N + 1, nx)), e((N, nu)), z((N, 1 + nc)), e(N), e((N, nc)), e(1 + nT), e(nT), e(ndx))
         self.shape = (N, nx, ndx, nu, nc, nT)
         self.filter_buffers = None  # the filter loop's (solvers/iddp_filter_loop.py:FilterBuffers), made at first use
 

@@ -32,9 +32,10 @@ def _every_operation() -> ca.Function:
     return f
 
 
-def _call_lanes(lib, fn: ca.Function, inputs: list[np.ndarray]) -> list[np.ndarray]:
+def _call_lanes(lib, fn: ca.Function, inputs: list[np.ndarray], fill: float = 0.0) -> list[np.ndarray]:
+    """The lanes function on outputs filled with ``fill`` (its contract: +0.0, where it stores no constant zero)."""
     n = inputs[0].shape[0]
-    outs = [np.full((n, fn.nnz_out(j)), np.nan) for j in range(fn.n_out())]
+    outs = [np.full((n, fn.nnz_out(j)), fill) for j in range(fn.n_out())]
     f = getattr(ctypes.CDLL(str(lib)), lanes.symbol(fn))
     f.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
     argp = (ctypes.c_void_p * len(inputs))(*[a.ctypes.data for a in inputs])
@@ -62,6 +63,33 @@ def test_lanes_equal_the_virtual_machine_bit_for_bit(tmp_path, n):
         want = fn(x[s], y[s])
         for j, w in enumerate(want):
             assert _same(got[j][s], np.asarray(w).ravel()), (s, j)
+
+
+def test_constant_zero_outputs_are_not_stored(tmp_path):
+    """A densified sparse output's structural zeros and expressions CasADi folds to the constant 0 are the entries
+    the lanes function leaves alone (`constant_zeros`: NaN-filled outputs keep NaN exactly there); a value that is
+    zero at some inputs only is stored. On +0.0-filled outputs every entry equals the virtual machine's, signs
+    included."""
+    x = ca.SX.sym("x", 3)
+    sparse = ca.SX(3, 3)
+    sparse[0, 0], sparse[2, 1] = x[0] * x[1], ca.sin(x[2])
+    outs = [ca.densify(sparse), ca.vertcat(x[0] * 0, ca.SX(-0.0), x[1] - x[1], x[0] * x[2],
+                                           ca.if_else(x[0] > 100, x[1], 0)), ca.SX(0.0)]
+    fn = ca.Function("zeros_out", [x], outs)
+    masks = lanes.constant_zeros(fn)
+    structural = np.ravel(np.array(ca.DM(sparse.sparsity(), 1)), order="F") == 0
+    assert np.array_equal(masks[0], structural) and masks[0].sum() == 7
+    assert masks[1].tolist() == [True, True, True, False, False] and masks[2].tolist() == [True]
+    lib = lanes.built_library(fn, tmp_path)
+    xs = np.random.default_rng(3).normal(size=(6, 3))
+    xs[1, 1] = 0.0
+    xs[2, 0] = 200.0  # the if_else's other branch
+    nan_filled = _call_lanes(lib, fn, [xs], fill=np.nan)
+    got = _call_lanes(lib, fn, [xs])
+    for j, mask in enumerate(masks):
+        assert np.array_equal(np.isnan(nan_filled[j]), np.broadcast_to(mask, nan_filled[j].shape)), j
+        for s in range(xs.shape[0]):
+            assert _same(got[j][s], np.asarray(fn(xs[s])[j]).ravel(order="F")), (j, s)
 
 
 def test_an_unsupported_operation_has_no_lanes_form():
