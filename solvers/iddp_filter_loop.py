@@ -326,8 +326,6 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
                 rho *= rho_inc
                 continue
             kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
-            slope = kernels.merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs, dus, pd,
-                                               lams, lamT, dlams, dlamT)
             ratio = 1.0
             ok, alpha, soc_used = _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, lams,
                                                  lam_k, lamT, lamT_k, mu, rho, gains, step, soc_gains, soc_step, trial,
@@ -335,7 +333,10 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
             if not ok:
                 return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
             if alpha < 0.0 and fallback:
-                # ---- the merit's Armijo test decides (solvers/iddp.py:_armijo), then the filter restarts
+                # ---- the merit's Armijo test decides (solvers/iddp.py:_armijo), then the filter restarts; the
+                # merit's slope only here (Solo-8: 80 µs, 1.6 % of an iteration the filter decides alone)
+                slope = kernels.merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs, dus, pd,
+                                                   lams, lamT, dlams, dlamT)
                 ok, alpha, ratio = armijo_search(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, xs, dxs, us, dus, trial,
                                                  v0, slope, lam_k, lamT_k, mu, pd, lams, lamT, dlams, dlamT, c1,
                                                  ls_beta, alpha_min)
