@@ -170,6 +170,9 @@ class BackwardPassResult:
     Xi: np.ndarray  # (N, nc, ndx)
     xiT: np.ndarray  # (nT,)
     XiT: np.ndarray  # (nT, ndx)
+    #: the compiled pass's stage factors and what its rollout reads, ``(L, Y, c, λ, λᵏ, μ, C_x, C_u, C_y)``
+    #: (`iddp_kernels.factor_rollout_kernel`); None for the NumPy pass
+    factors: tuple | None = None
 
 
 def backward_pass(d: StageDerivatives, lams: np.ndarray, lam_k: np.ndarray, lamT: np.ndarray,
@@ -230,21 +233,36 @@ def backward_pass(d: StageDerivatives, lams: np.ndarray, lam_k: np.ndarray, lamT
 
 
 def backward_pass_compiled(d: StageDerivatives, lams, lam_k, lamT, lamT_k, mu, rho) -> BackwardPassResult | None:
-    """`backward_pass` through the numba kernel (solvers/iddp_kernels.py)."""
+    """`backward_pass` through the numba kernels (solvers/iddp_kernels.py): the stage factors
+    (`backward_pass_factors`, which the compiled loops run), and the gains from them (`gains_from_factors`)."""
     N, nc, ndx = d.Cx.shape
     nu, nT = d.Cu.shape[2], d.CT.shape[0]
     bp = BackwardPassResult(np.empty((N, nu)), np.empty((N, nu, ndx)), np.empty((N, ndx)), np.empty((N, ndx, ndx)),
                             np.empty((N, nc)), np.empty((N, nc, ndx)), np.empty(nT), np.empty((nT, ndx)))
-    ok = kernels.backward_pass_kernel(d.H, d.lx, d.lu, d.c, d.Cx, d.Cu, d.Cy, d.hx, d.hxx, d.cT, d.CT, lams, lam_k,
-                                      lamT, lamT_k, float(mu), float(rho), bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT)
-    return bp if ok else None
+    Ls, Ys = kernels.factor_buffers(N, nu, ndx)
+    mu = float(mu)
+    if not kernels.backward_pass_factors(d.H, d.lx, d.lu, d.c, d.Cx, d.Cu, d.Cy, d.hx, d.hxx, d.cT, d.CT, lams, lam_k,
+                                         lamT, lamT_k, mu, float(rho), bp.xiT, bp.XiT, Ls, Ys):
+        return None
+    kernels.gains_from_factors(d.c, d.Cx, d.Cu, d.Cy, lams, lam_k, mu, Ls, Ys, bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi)
+    # what the rollout reads, copied: the caller may edit the derivative arrays in place before it rolls out
+    bp.factors = (Ls, Ys, d.c.copy(), np.array(lams, float), np.array(lam_k, float), mu, d.Cx.copy(), d.Cu.copy(),
+                  d.Cy.copy())
+    return bp
 
 
 def linear_rollout_compiled(bp: BackwardPassResult, dx0: np.ndarray):
-    """`linear_rollout` through the numba kernel."""
+    """`linear_rollout` through the numba kernels: from the stage factors (`factor_rollout_kernel`, the compiled
+    loops' rollout) when the pass has them, else from the gains."""
     N, nu = bp.k.shape
     out = (np.empty((N + 1, bp.a.shape[1])), np.empty((N, nu)), np.empty(bp.xi.shape), np.empty(bp.xiT.shape))
-    kernels.linear_rollout_kernel(bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT, np.asarray(dx0, float), *out)
+    if bp.factors is not None:
+        Ls, Ys, c, lams, lam_k, mu, Cx, Cu, Cy = bp.factors
+        kernels.factor_rollout_kernel(Ls, Ys, Ys, c, lams, lam_k, mu, Cx, Cu, Cy, bp.xiT, bp.XiT,
+                                      np.asarray(dx0, float), *out)
+    else:
+        kernels.linear_rollout_kernel(bp.k, bp.K, bp.a, bp.A, bp.xi, bp.Xi, bp.xiT, bp.XiT, np.asarray(dx0, float),
+                                      *out)
     return out
 
 

@@ -62,10 +62,8 @@ class FilterBuffers:
     def __init__(self, shape, nz: int, max_iter: int):
         N, nx, ndx, nu, nc, nT = shape
         e, z = filled, np.zeros
-        # a correction's k, a, ξ, ξ_N (its K, A, Ξ, Ξ_N are the step's), and the step's stage factors and M_wx
-        # (`iddp_kernels.backward_vector_pass`)
-        nw = nu + ndx
-        self.soc_gains = (e((N, nu)), e((N, ndx)), e((N, nc)), e(nT), e((N, nw, nw)), e((N, nw, ndx)))
+        # a correction's y₀ = L⁻¹ m_w and ξ_N (its L, Y_x and Ξ_N are the step's: `iddp_kernels.backward_vector_pass`)
+        self.soc_gains = (e((N, nu + ndx, 1)), e(nT))
         self.soc_step = (e((N + 1, ndx)), e((N, nu)), e((N, nc)), e(nT), e((N, nc)), e(nT))
         # restoration: H₀, h_xx₀ (at λ = 0), the multiplier copy λ = c, zero gradients and multipliers
         self.resto = (e((N, nz, nz)), e((ndx, ndx)), e((N, nc)), e(nT), z((N, ndx)), z((N, nu)), z(ndx), z((N, nc)),
@@ -169,12 +167,12 @@ def _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs
     second-order corrections of a rejected full step (`_second_order_correction`, eq. (17) from
     ``c_soc ← c_soc + c(x + d_soc)``): ``(ok, α, corrected)``, α = −1 when no step length is accepted; the
     accepted point is in ``trial`` and ``tdx0``, a corrected step in ``soc_step``. A correction changes c only, so
-    its backward pass is `iddp_kernels.backward_vector_pass` on the step's factors (``soc_gains``), with the step's
-    K, A, Ξ, Ξ_N (``gains``): the full pass's values, bit for bit."""
+    its backward pass is `iddp_kernels.backward_vector_pass` on the step's stage factors (``gains``: L, Y, Ξ_N), its
+    y₀ and ξ_N in ``soc_gains``: the full pass's values, bit for bit."""
     costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, hxx = derivs
     dxs, dus, dlams, dlamT = step
-    K, A, Xi, XiT = gains[1], gains[3], gains[5], gains[7]
-    k2, a2, xi2, xiT2, Ls, Mwxs = soc_gains
+    Ls, Ys, XiT = gains
+    y0s, xiT2 = soc_gains
     sdxs, sdus, sdlams, sdlamT, c_soc, cT_soc = soc_step
     xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
     theta_min_factor, kappa_soc, theta_max_factor = fc[6], fc[7], fc[8]
@@ -197,8 +195,9 @@ def _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs
             theta_prev = theta
             for _ in range(soc_max):
                 kernels.backward_vector_pass(lx, lu, c_soc, Cx, Cu, Cy, hx, cT_soc, CT, lams, lam_k, lamT, lamT_k, mu,
-                                             Ls, Mwxs, k2, a2, xi2, xiT2)
-                kernels.linear_rollout_kernel(k2, K, a2, A, xi2, Xi, xiT2, XiT, dx0, sdxs, sdus, sdlams, sdlamT)
+                                             Ls, Ys, y0s, xiT2)
+                kernels.factor_rollout_kernel(Ls, Ys, y0s, c_soc, lams, lam_k, mu, Cx, Cu, Cy, xiT2, XiT, dx0, sdxs,
+                                              sdus, sdlams, sdlamT)
                 ok, theta_soc, phi_soc = _trial_measures(f_sv, f_tv, f_int, f_diff, bufs, problem, 1.0, xs, sdxs, us,
                                                          sdus, trial, tdx0, l2)
                 if not ok:
@@ -222,7 +221,7 @@ def _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, pool, problem
     argp, resp, iw, w = bufs
     P, pT, x0 = problem
     costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, hxx = derivs
-    k, K, a, A, xi, Xi, xiT, XiT = gains
+    Ls, Ys, xiT, XiT = gains
     dxs, dus, dlams, dlamT = step
     xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
     Hr, hxxr, cm, cTm, zlx, zlu, zhx, zl, zT = resto
@@ -250,11 +249,11 @@ def _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, pool, problem
         hxxr[:, :] = 0.0
     phi0 = 0.5 * kernels.squared_infeasibility(c, cT, dx0)
     while zeta <= zeta_max:
-        if not kernels.backward_pass_kernel(Hr, zlx, zlu, c, Cx, Cu, Cy, zhx, hxxr, cT, CT, zl, zl, zT, zT, 1.0, zeta,
-                                            k, K, a, A, xi, Xi, xiT, XiT):
+        if not kernels.backward_pass_factors(Hr, zlx, zlu, c, Cx, Cu, Cy, zhx, hxxr, cT, CT, zl, zl, zT, zT, 1.0, zeta,
+                                             xiT, XiT, Ls, Ys):
             zeta *= zeta_inc
             continue
-        kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
+        kernels.factor_rollout_kernel(Ls, Ys, Ys, c, zl, zl, 1.0, Cx, Cu, Cy, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
         # the slope of ½‖c‖²: the merit's with no cost, λᵏ = 0, μ = 1; x̄₀ ⊖ x₀ = −δx₀ closes with the step
         slope = (kernels.merit_slope_kernel(zlx, zlu, Cx, Cu, Cy, zhx, CT, c, cT, zl, zT, 1.0, dxs, dus, False,
                                             zl, zT, zl, zT) - kernels.sum_of_squares(dx0))
@@ -281,7 +280,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
     bufs = (argp, resp, iw, w)
     xs, us, lams, lamT, lam_k, lamT_k, dx0, K_last = iterate
     costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, hxx = derivs
-    k, K, a, A, xi, Xi, xiT, XiT = gains
+    Ls2, Ys2, xiT, XiT, acc = gains
     dxs, dus, dlams, dlamT = step
     xt, ut, vals, tcosts, tc, tvals, tcT, adx = trial
     sdlams, sdlamT = soc_step[2], soc_step[3]
@@ -318,18 +317,22 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
             if restorable and mult_max > 0 and kernels.largest_multiplier(lams, lamT) > mult_max:
                 _filter_add(entries, fi, theta_k, cost)  # FeasibilityRestoration.begin
                 resto_active, theta_R, zeta = True, theta_k, zeta_init
+        # this iteration's passes (and restoration's) write the factor set that does not hold the last accepted
+        # step's (its K is the solve's, `iddp_loop.CompiledLoop.outputs`)
+        ws = 1 - acc[0]
+        Ls, Ys = Ls2[ws], Ys2[ws]
         while rho <= rho_max and not resto_active:
-            # the stage factors are kept for the corrections' vector passes
             if not kernels.backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT,
-                                                 lamT_k, mu, rho, k, K, a, A, xi, Xi, xiT, XiT, soc_gains[4],
-                                                 soc_gains[5]):
+                                                 lamT_k, mu, rho, xiT, XiT, Ls, Ys):
                 rho *= rho_inc
                 continue
-            kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
+            kernels.factor_rollout_kernel(Ls, Ys, Ys, c, lams, lam_k, mu, Cx, Cu, Cy, xiT, XiT, dx0, dxs, dus, dlams,
+                                          dlamT)
             ratio = 1.0
             ok, alpha, soc_used = _filter_search(f_sv, f_tv, f_int, f_diff, bufs, problem, xs, us, dx0, derivs, lams,
-                                                 lam_k, lamT, lamT_k, mu, rho, gains, step, soc_gains, soc_step, trial,
-                                                 tdx0, theta_k, cost, fc, fr, entries, fi, flags, ls_beta, alpha_min)
+                                                 lam_k, lamT, lamT_k, mu, rho, (Ls, Ys, XiT), step, soc_gains, soc_step,
+                                                 trial, tdx0, theta_k, cost, fc, fr, entries, fi, flags, ls_beta,
+                                                 alpha_min)
             if not ok:
                 return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
             if alpha < 0.0 and fallback:
@@ -356,8 +359,8 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
         if resto_active:
             # ---- FeasibilityRestoration.step: a Levenberg–Marquardt step on ½‖c‖²
             ok, alpha, zeta = _restoration_step(f_sd, f_td, f_sv, f_tv, f_int, f_diff, bufs, pool, problem, xs, us, dx0,
-                                                derivs, gains, step, trial, tdx0, resto, zeta, fc, exact_resto,
-                                                ls_beta, alpha_min)
+                                                derivs, (Ls, Ys, xiT, XiT), step, trial, tdx0, resto, zeta, fc,
+                                                exact_resto, ls_beta, alpha_min)
             if not ok:
                 return C_FAILED, it, accepted, primal, dual, mu, rho, cost, omega, eta
             if alpha < 0.0:
@@ -389,7 +392,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, p
             step_multipliers(lams, lamT, alpha, sdlams, sdlamT)
         else:
             step_multipliers(lams, lamT, alpha, dlams, dlamT)
-        K_last[:, :, :] = K
+        acc[0] = ws  # K_last: these factors' (`iddp_loop.CompiledLoop.outputs`)
         accepted = True
         write_row(trace[it], primal, dual, prox, mu, rho, alpha, v0, cost, omega, eta)
         n_iter = it + 1

@@ -2,11 +2,15 @@
 
 Same mathematics as the reference NumPy implementation in `solvers/iddp.py`
 (`backward_pass`, `linear_rollout`, `merit`, `merit_slope`, the residual norms):
-eq. (17) condensed by eliminating δλ, one Cholesky factorization per stage, gains
-of eq. (11), value recursion; then the merit of eq. (23), its slope and the
-stopping residuals of eq. (21) without temporary arrays. Written as plain loops
+eq. (17) condensed by eliminating δλ, one Cholesky factorization per stage and the
+value recursion from the forward-substituted right-hand sides (`backward_pass_factors`);
+the step of eq. (13) from those stage factors, one back substitution of a vector per
+stage (`factor_rollout_kernel`), the gain matrices of eq. (11) only where they are
+wanted (`gains_from_factors`, `feedback_gains`); then the merit of eq. (23), its slope
+and the stopping residuals of eq. (21) without temporary arrays. Written as plain loops
 into preallocated buffers so a stage costs no Python call and no allocation.
-Tests check the iterates of both paths agree to 1e-10.
+Tests check the iterates of both paths agree to within the round-off bounds of the
+stage solves.
 """
 from __future__ import annotations
 
@@ -125,8 +129,8 @@ def add_rows(D, i, S, ps, fs, k, m, s0):
 
 
 @njit(cache=True, fastmath=False)
-def _cho_solve_rowwise(L, B, n, m):
-    """(L Lᵀ) X = B in place, one row of B subtracted per pass (structural zeros of L skipped)."""
+def _forward_rowwise(L, B, n, m):
+    """L X = B in place, one row of B subtracted per pass (structural zeros of L skipped)."""
     for i in range(n):
         for p in range(i):
             f = L[i, p]
@@ -136,6 +140,11 @@ def _cho_solve_rowwise(L, B, n, m):
         d = 1.0 / L[i, i]
         for col in range(m):
             B[i, col] *= d
+
+
+@njit(cache=True, fastmath=False)
+def _back_rowwise(L, B, n, m):
+    """Lᵀ X = B in place, one row of B subtracted per pass (structural zeros of L skipped)."""
     for i in range(n - 1, -1, -1):
         for p in range(i + 1, n):
             f = L[p, i]
@@ -152,22 +161,40 @@ def cho_solve_inplace(L, B, n, m):
     """Solve (L Lᵀ) X = B in place for the m columns of B (row operations: contiguous; structural zeros of L
     skipped); `cho_solve_rows`, with its workspace allocated here when it needs one."""
     if n < BLOCKED_SOLVE:
-        _cho_solve_rowwise(L, B, n, m)
+        _forward_rowwise(L, B, n, m)
+        _back_rowwise(L, B, n, m)
     else:
         cho_solve_rows(L, B, n, m, np.empty(n, np.int64), np.empty(n))
 
 
 @njit(cache=True, fastmath=False)
 def cho_solve_rows(L, B, n, m, ps, fs):
-    """`cho_solve_inplace` with its workspace (``ps``, ``fs``: n entries each) given. From `BLOCKED_SOLVE` rows on,
-    four rows of B are subtracted per pass (`add_rows`; ``b − l x`` computed as ``b + (−l) x``, the same value:
-    negation is exact); below, where gathering the nonzeros costs more than it saves, one at a time
-    (`_cho_solve_rowwise`). Both give the same values bit for bit."""
+    """`cho_solve_inplace` with its workspace (``ps``, ``fs``: n entries each) given: `forward_solve_rows`, then
+    `back_solve_rows`. Each column of B is solved by the same operations whatever m, so a column solved alone
+    equals the same column solved among others, bit for bit."""
+    forward_solve_rows(L, B, n, m, ps, fs)
+    back_solve_rows(L, B, n, m, ps, fs)
+
+
+@njit(cache=True, fastmath=False)
+def forward_solve_rows(L, B, n, m, ps, fs):
+    """L X = B in place for the m columns of B. From `BLOCKED_SOLVE` rows on, eight (then four) rows of B are
+    subtracted per pass (`add_rows`; ``b − l x`` computed as ``b + (−l) x``, the same value: negation is exact);
+    below, where gathering the nonzeros costs more than it saves, one at a time. Both give the same values bit for
+    bit."""
     if n < BLOCKED_SOLVE:
-        _cho_solve_rowwise(L, B, n, m)
+        _forward_rowwise(L, B, n, m)
         return
     for i in range(n):
         _eliminate_row(L, B, i, 0, i, False, m, ps, fs)
+
+
+@njit(cache=True, fastmath=False)
+def back_solve_rows(L, B, n, m, ps, fs):
+    """Lᵀ X = B in place for the m columns of B, as `forward_solve_rows`."""
+    if n < BLOCKED_SOLVE:
+        _back_rowwise(L, B, n, m)
+        return
     for i in range(n - 1, -1, -1):
         _eliminate_row(L, B, i, i + 1, n, True, m, ps, fs)
 
@@ -209,6 +236,23 @@ def _terminal_gradient(hx, cT, CT, lamT, lamT_k, mu, xiT, Vx):
         Vx[j] = s
 
 
+@njit(cache=True, fastmath=False, inline="always")
+def _constraint_row(t, i, Cu, Cy, Cw, nzw, nw_of):
+    """Row i of stage t's C_w = [C_u C_y] into ``Cw[i]`` and its nonzero columns, ascending, into
+    ``nzw[i, :nw_of[i]]`` (listed and counted without a branch); returns their number."""
+    nu, ndx = Cu.shape[2], Cy.shape[2]
+    for j in range(nu):
+        Cw[i, j] = Cu[t, i, j]
+    for j in range(ndx):
+        Cw[i, nu + j] = Cy[t, i, j]
+    nz = 0
+    for j in range(nu + ndx):
+        nzw[i, nz] = j
+        nz += Cw[i, j] != 0.0
+    nw_of[i] = nz
+    return nz
+
+
 @njit(cache=True, fastmath=False)
 def _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx, nzw, nw_of):
     """Stage t's ĉ = c − (λ − λᵏ)/μ, C_w = [C_u C_y], Q_x = ℓ_x + C_xᵀλ, its rows with a nonzero (u, y) part
@@ -217,22 +261,11 @@ def _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx
     that list instead: the same terms in the same order, without a hard-to-predict branch per entry (C_w is 2-15 %
     nonzero; 6-9 % of a backward pass on Solo)."""
     nc, ndx = Cx.shape[1], Cx.shape[2]
-    nu = Cu.shape[2]
     nr = 0
     nxr = 0
     for i in range(nc):
         chat[i] = c[t, i] - (lams[t, i] - lam_k[t, i]) / mu
-        # copies, then the nonzeros listed and counted: no branch inside the loops
-        nz = 0
-        for j in range(nu):
-            Cw[i, j] = Cu[t, i, j]
-        for j in range(ndx):
-            Cw[i, nu + j] = Cy[t, i, j]
-        for j in range(nu + ndx):
-            nzw[i, nz] = j
-            nz += Cw[i, j] != 0.0
-        nw_of[i] = nz
-        if nz:
+        if _constraint_row(t, i, Cu, Cy, Cw, nzw, nw_of):
             rows[nr] = i
             nr += 1
         nzx = 0
@@ -268,21 +301,10 @@ def _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, nzw, nw_of, R):
 
 
 @njit(cache=True, fastmath=False)
-def _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, nzw, nw_of, Mwx, mu, k, a, xi, Vx):
-    """From the solution ``R[:, 0]`` (negated): stage t's k, a and ξ = μ(ĉ + C_w R[:, 0]), and its value gradient
-    ``V_x = Q_x + μ C_xᵀĉ + M_wxᵀ R[:, 0]`` into ``Vx``."""
-    nu, ndx, nc = k.shape[1], a.shape[1], chat.shape[0]
-    nw = nu + ndx
-    for p in range(nu):
-        k[t, p] = R[p, 0]
-    for p in range(ndx):
-        a[t, p] = R[nu + p, 0]
-    for i in range(nc):
-        s = chat[i]
-        for b in range(nw_of[i]):
-            p = nzw[i, b]
-            s += Cw[i, p] * R[p, 0]
-        xi[t, i] = mu * s
+def _stage_value_gradient(t, y0, Y, chat, Cx, Qx, xrows, nxr, mu, Vx):
+    """Stage t's value gradient ``V_x = Q_x + μ C_xᵀĉ − Y_xᵀ y₀`` into ``Vx``: ``y0[:, 0] = L⁻¹ m_w`` (the forward
+    solve of the right-hand side), ``Y[:, 1:] = L⁻¹ M_wx`` (M_wxᵀ M⁻¹ m_w = Y_xᵀ y₀, with M = L Lᵀ)."""
+    ndx = Cx.shape[2]
     for j in range(ndx):
         Vx[j] = Qx[j]
     for r in range(nxr):
@@ -290,26 +312,26 @@ def _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, nzw, nw_of, Mwx, mu,
         f = mu * chat[i]
         for j in range(ndx):
             Vx[j] += f * Cx[t, i, j]
-    for p in range(nw):
-        f = R[p, 0]
+    for p in range(Y.shape[0]):
+        f = y0[p, 0]
         for j in range(ndx):
-            Vx[j] += Mwx[p, j] * f
+            Vx[j] -= Y[p, 1 + j] * f
 
 
 @njit(cache=True, fastmath=False)
-def backward_vector_pass(lx, lu, c, Cx, Cu, Cy, hx, cT, CT, lams, lam_k, lamT, lamT_k, mu, Ls, Mwxs, k, a, xi, xiT):
-    """The vector parts of the gains (k, a, ξ, ξ_N) for constraint values ``(c, cT)`` at the matrices of the last
-    `backward_pass_factors` call that kept its stage factors (same H, C, λ, λᵏ, μ, ρ; a second-order correction
-    changes c only): those factors ``Ls`` and M_wx ``Mwxs`` are reused, K, A, Ξ and Ξ_N are that call's. The right-hand
-    side, the solve of its column and the vector gains are the full pass's operations in its order (`_stage_rhs`,
-    `cho_solve_rows`, `_stage_vector_gains`), so every entry is the full pass's value bit for bit."""
+def backward_vector_pass(lx, lu, c, Cx, Cu, Cy, hx, cT, CT, lams, lam_k, lamT, lamT_k, mu, Ls, Ys, y0s, xiT):
+    """A second-order correction's backward pass: constraint values ``(c, cT)``, everything else the last
+    `backward_pass_factors` call's (same H, C, λ, λᵏ, μ, ρ), whose stage factors ``Ls`` and ``Ys[:, :, 1:]`` = L⁻¹ M_wx
+    do not depend on c and are reused. Writes ``y0s[t, :, 0]`` = L⁻¹ m_w (the part of ``Ys[t, :, 0]`` c changes)
+    and ξ_N: the right-hand side, its forward solve and the value gradient are the full pass's operations in its
+    order (`_stage_rhs`, `forward_solve_rows`, `_stage_value_gradient`), so every entry is the full pass's value
+    bit for bit; `factor_rollout_kernel` on ``(Ls, Ys, y0s)`` is then the correction's step."""
     N, nc, ndx = Cx.shape
     nw = Cu.shape[2] + ndx
     Vx = np.empty(ndx)
     _terminal_gradient(hx, cT, CT, lamT, lamT_k, mu, xiT, Vx)
     Cw = np.empty((nc, nw))
     chat = np.empty(nc)
-    R = np.empty((nw, 1))
     Qx = np.empty(ndx)
     rows = np.empty(nc, np.int64)
     xrows = np.empty(nc, np.int64)
@@ -317,69 +339,84 @@ def backward_vector_pass(lx, lu, c, Cx, Cu, Cy, hx, cT, CT, lams, lam_k, lamT, l
     nw_of = np.empty(nc, np.int64)
     ps, fs = np.empty(nw, np.int64), np.empty(nw)
     for t in range(N - 1, -1, -1):
+        R = y0s[t]
         nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx, nzw, nw_of)
         _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, nzw, nw_of, R)
-        cho_solve_rows(Ls[t], R, nw, 1, ps, fs)
-        for p in range(nw):
-            R[p, 0] = -R[p, 0]
-        _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, nzw, nw_of, Mwxs[t], mu, k, a, xi, Vx)
+        forward_solve_rows(Ls[t], R, nw, 1, ps, fs)
+        _stage_value_gradient(t, R, Ys[t], chat, Cx, Qx, xrows, nxr, mu, Vx)
+
+
+def factor_buffers(N: int, nu: int, ndx: int, alloc=np.empty, sets: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The stage factors `backward_pass_factors` writes: L (lower triangle of ``(N, nw, nw)``) and
+    ``Y = L⁻¹ [m_w | M_wx]`` (``(N, nw, 1 + ndx)``), nw = nu + ndx; with ``sets`` > 0, that many of each, stacked."""
+    nw = nu + ndx
+    lead = (sets,) if sets else ()
+    return alloc(lead + (N, nw, nw)), alloc(lead + (N, nw, 1 + ndx))
 
 
 @njit(cache=True, fastmath=False)
 def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
                          k, K, a, A, xi, Xi, xiT, XiT):
-    """Fill the gain arrays; return False when a stage fails the inertia test."""
-    nw = Cu.shape[2] + Cx.shape[2]
-    return backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
-                                 k, K, a, A, xi, Xi, xiT, XiT, np.empty((1, nw, nw)), np.empty((1, nw, Cx.shape[2])))
+    """Fill the gain arrays; return False when a stage fails the inertia test: `backward_pass_factors` (its stage
+    factors allocated here), then `gains_from_factors`."""
+    N, ndx, nu = Cx.shape[0], Cx.shape[2], Cu.shape[2]
+    nw = nu + ndx
+    Ls, Ys = np.empty((N, nw, nw)), np.empty((N, nw, 1 + ndx))
+    if not backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
+                                 xiT, XiT, Ls, Ys):
+        return False
+    gains_from_factors(c, Cx, Cu, Cy, lams, lam_k, mu, Ls, Ys, k, K, a, A, xi, Xi)
+    return True
 
 
 @njit(cache=True, fastmath=False)
 def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
-                          k, K, a, A, xi, Xi, xiT, XiT, Ls, Mwxs):
-    """`backward_pass_kernel` with each stage's condensed matrix (its Cholesky factor in the lower triangle) and
-    M_wx built in ``Ls[t]`` and ``Mwxs[t]``, kept for `backward_vector_pass`, when they have a row per stage;
-    with one row, every stage builds them there."""
+                          xiT, XiT, Ls, Ys):
+    """Eq. (17) condensed, stage by stage from N − 1 down, without its gains: the matrix
+    M = Q_ww + μ C_wᵀC_w + ρI (its Cholesky factor L in the lower triangle of ``Ls[t]``), ``Ys[t] = L⁻¹ [m_w | M_wx]``
+    by forward substitution, and the value function from those alone (``V_xx = Q_xx + μ C_xᵀC_x − Y_xᵀY_x``, ``V_x``
+    by `_stage_value_gradient`), with the terminal ξ_N, Ξ_N; False at the first stage that fails the inertia test (M
+    not positive definite). No back substitution: the step is `factor_rollout_kernel`'s (one vector per stage), the
+    gains matrices `gains_from_factors`' when wanted; a pass costs about a fifth less, one that fails (on Solo, 4 of
+    9 fail at mid-horizon) spends nothing on gains."""
     N, nc, ndx = Cx.shape
     nu = Cu.shape[2]
     nw = nu + ndx
     nT = CT.shape[0]
-    keep = Ls.shape[0] == N
     Vx = np.empty(ndx)
-    Vxx = np.empty((ndx, ndx))
+    Vxx = np.empty((ndx, ndx))  # lower triangle only: M reads no more
     # terminal node: V_N after maximising over δλ_N
     _terminal_gradient(hx, cT, CT, lamT, lamT_k, mu, xiT, Vx)
     for i in range(nT):
         for j in range(ndx):
             XiT[i, j] = mu * CT[i, j]
     for j in range(ndx):
-        for l in range(ndx):
+        for l in range(j + 1):
             s = hxx[j, l]
             for i in range(nT):
                 s += mu * CT[i, j] * CT[i, l]
             Vxx[j, l] = s
     Cw = np.empty((nc, nw))
     chat = np.empty(nc)
-    R = np.empty((nw, 1 + ndx))  # [mw | Mwx], overwritten by the solution
     Qx = np.empty(ndx)
     nzw = np.empty((nc, nw), np.int64)
     nw_of = np.empty(nc, np.int64)
     rows = np.empty(nc, np.int64)  # constraint rows with a nonzero (u, y) part at this stage
     xrows = np.empty(nc, np.int64)  # rows with a nonzero x part
-    ps = np.empty(nw, np.int64)  # the workspace of `cho_solve_rows`
+    ps = np.empty(nw, np.int64)  # the workspace of the row solves and of V_xx's rows
     fs = np.empty(nw)
     for t in range(N - 1, -1, -1):
         Ht = H[t]
-        M = Ls[t if keep else 0]
-        Mwx = Mwxs[t if keep else 0]
+        M = Ls[t]
+        Y = Ys[t]  # [m_w | M_wx], then L⁻¹ of it
         nr, nxr = _stage_rows(t, lx, c, Cx, Cu, Cy, lams, lam_k, mu, chat, Cw, rows, xrows, Qx, nzw, nw_of)
         # condensed matrix, as rank-one updates over the active rows (inactive path rows are all-zero; structural
-        # zeros of C_w, e.g. F_y = −I, are skipped), and right-hand sides; R[:, 0] reads V_x of stage t + 1
+        # zeros of C_w, e.g. F_y = −I, are skipped), and right-hand sides; Y[:, 0] reads V_x of stage t + 1
         for p in range(nw):
             for q in range(p + 1):
                 M[p, q] = Ht[ndx + p, ndx + q]
             for q in range(ndx):
-                Mwx[p, q] = Ht[ndx + p, q]
+                Y[p, 1 + q] = Ht[ndx + p, q]
         for p in range(ndx):
             for q in range(p + 1):
                 M[nu + p, nu + q] += Vxx[p, q]
@@ -391,25 +428,81 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
                 for q in range(p + 1):
                     M[p, q] += f * Cw[i, q]
                 for q in range(ndx):
-                    Mwx[p, q] += f * Cx[t, i, q]
-        _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, nzw, nw_of, R)
+                    Y[p, 1 + q] += f * Cx[t, i, q]
+        _stage_rhs(t, lu, Vx, lams, mu, chat, Cw, rows, nr, nzw, nw_of, Y)
         for p in range(nw):
             M[p, p] += rho
-            for q in range(ndx):
-                R[p, 1 + q] = Mwx[p, q]
         if not cholesky_inplace(M, nw):
             return False
-        cho_solve_rows(M, R, nw, 1 + ndx, ps, fs)
-        for p in range(nw):
-            for q in range(1 + ndx):
-                R[p, q] = -R[p, q]
+        forward_solve_rows(M, Y, nw, 1 + ndx, ps, fs)
+        # value function of stage t: V_x from y₀ = Y[:, 0], V_xx = Q_xx + μ C_xᵀC_x − Y_xᵀY_x (lower triangle)
+        _stage_value_gradient(t, Y, Y, chat, Cx, Qx, xrows, nxr, mu, Vx)
+        for j in range(ndx):
+            for l in range(j + 1):
+                Vxx[j, l] = Ht[j, l]
+        for r in range(nxr):
+            i = xrows[r]
+            for j in range(ndx):
+                cij = Cx[t, i, j]
+                if cij != 0.0:
+                    g = mu * cij
+                    for l in range(j + 1):
+                        Vxx[j, l] += g * Cx[t, i, l]
+        for j in range(ndx):
+            # row j of Y_xᵀY_x, p ascending, eight rows of Y per pass (`add_rows`); zero entries of Y_x skipped
+            nzp = 0
+            for p in range(nw):
+                f = Y[p, 1 + j]
+                ps[nzp] = p
+                fs[nzp] = -f
+                nzp += f != 0.0
+            add_rows(Vxx, j, Y, ps, fs, nzp, j + 1, 1)
+    return True
+
+
+@njit(cache=True, fastmath=False)
+def _back_substituted(Ls, Ys, t, R, ps, fs):
+    """``R = −L⁻ᵀ Ys[t]`` = −M⁻¹ [m_w | M_wx] = [k_w | K_w] of stage t (eq. 11), from its factors."""
+    nw = R.shape[0]
+    m = R.shape[1]
+    for p in range(nw):
+        for q in range(m):
+            R[p, q] = Ys[t, p, q]
+    back_solve_rows(Ls[t], R, nw, m, ps, fs)
+    for p in range(nw):
+        for q in range(m):
+            R[p, q] = -R[p, q]
+
+
+@njit(cache=True, fastmath=False)
+def gains_from_factors(c, Cx, Cu, Cy, lams, lam_k, mu, Ls, Ys, k, K, a, A, xi, Xi):
+    """The gains of eq. (11) from `backward_pass_factors`' stage factors: k, K, a, A from [k_w | K_w] =
+    −L⁻ᵀ Ys[t] (`_back_substituted`), ξ = μ(ĉ + C_w k_w), Ξ = μ(C_x + C_w K_w)."""
+    N, nc, ndx = Cx.shape
+    nu = Cu.shape[2]
+    nw = nu + ndx
+    R = np.empty((nw, 1 + ndx))
+    Cw = np.empty((nc, nw))
+    nzw = np.empty((nc, nw), np.int64)
+    nw_of = np.empty(nc, np.int64)
+    ps, fs = np.empty(nw, np.int64), np.empty(nw)
+    for t in range(N):
+        _back_substituted(Ls, Ys, t, R, ps, fs)
         for p in range(nu):
+            k[t, p] = R[p, 0]
             for q in range(ndx):
                 K[t, p, q] = R[p, 1 + q]
         for p in range(ndx):
+            a[t, p] = R[nu + p, 0]
             for q in range(ndx):
                 A[t, p, q] = R[nu + p, 1 + q]
         for i in range(nc):
+            _constraint_row(t, i, Cu, Cy, Cw, nzw, nw_of)
+            s = c[t, i] - (lams[t, i] - lam_k[t, i]) / mu
+            for b in range(nw_of[i]):
+                p = nzw[i, b]
+                s += Cw[i, p] * R[p, 0]
+            xi[t, i] = mu * s
             for q in range(ndx):
                 Xi[t, i, q] = Cx[t, i, q]
             for b in range(nw_of[i]):
@@ -419,31 +512,74 @@ def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k
                     Xi[t, i, q] += cip * R[p, 1 + q]
             for q in range(ndx):
                 Xi[t, i, q] *= mu
-        # value function of stage t: V_x (with k, a, ξ) from R[:, 0], V_xx from the gains' matrix part
-        _stage_vector_gains(t, R, chat, Cw, Cx, Qx, xrows, nxr, nzw, nw_of, Mwx, mu, k, a, xi, Vx)
+
+
+@njit(cache=True, fastmath=False)
+def feedback_gains(Ls, Ys, K):
+    """K of eq. (11) alone from the stage factors: `gains_from_factors`' K, bit for bit (the same
+    `_back_substituted`)."""
+    N, nw = Ls.shape[0], Ls.shape[1]
+    nu, ndx = K.shape[1], K.shape[2]
+    R = np.empty((nw, 1 + ndx))
+    ps, fs = np.empty(nw, np.int64), np.empty(nw)
+    for t in range(N):
+        _back_substituted(Ls, Ys, t, R, ps, fs)
+        for p in range(nu):
+            for q in range(ndx):
+                K[t, p, q] = R[p, 1 + q]
+
+
+@njit(cache=True, fastmath=False)
+def factor_rollout_kernel(Ls, Ys, Y0, c, lams, lam_k, mu, Cx, Cu, Cy, xiT, XiT, dx0, dxs, dus, dlams, dlamT):
+    """The linear rollout (eq. 13) from the stage factors, without gain matrices: from δx₀ = ``dx0``,
+    ``δw_t = −L⁻ᵀ(y₀ + Y_x δx_t)`` (= k_w + K_w δx_t: δu_t and δx_{t+1}) and
+    ``δλ_t = μ(ĉ + C_x δx_t + C_u δu_t + C_y δx_{t+1})`` (= ξ + Ξ δx_t), ``δλ_N = ξ_N + Ξ_N δx_N``; y₀ is
+    ``Y0[t, :, 0]`` (``Ys`` itself, or a correction's `backward_vector_pass`), Y_x = ``Ys[t, :, 1:]``. The back
+    substitution of one vector runs by rows of L (contiguous): x_i = r_i / L_ii, then r_p −= L_ip x_i for p < i."""
+    N, nc, ndx = Cx.shape
+    nu = Cu.shape[2]
+    nw = nu + ndx
+    r = np.empty(nw)
+    steps = np.empty(nc)
+    for j in range(ndx):
+        dxs[0, j] = dx0[j]
+    for t in range(N):
+        Y = Ys[t]
+        L = Ls[t]
+        p = 0
+        while p + 3 < nw:  # r = y₀ + Y_x δx_t, four rows per pass (independent sums)
+            s0, s1, s2, s3 = Y0[t, p, 0], Y0[t, p + 1, 0], Y0[t, p + 2, 0], Y0[t, p + 3, 0]
+            for j in range(ndx):
+                x = dxs[t, j]
+                s0 += Y[p, 1 + j] * x
+                s1 += Y[p + 1, 1 + j] * x
+                s2 += Y[p + 2, 1 + j] * x
+                s3 += Y[p + 3, 1 + j] * x
+            r[p], r[p + 1], r[p + 2], r[p + 3] = s0, s1, s2, s3
+            p += 4
+        while p < nw:
+            s = Y0[t, p, 0]
+            for j in range(ndx):
+                s += Y[p, 1 + j] * dxs[t, j]
+            r[p] = s
+            p += 1
+        for i in range(nw - 1, -1, -1):
+            x = r[i] / L[i, i]
+            r[i] = x
+            for q in range(i):
+                r[q] -= L[i, q] * x
+        for q in range(nu):
+            dus[t, q] = -r[q]
+        for q in range(ndx):
+            dxs[t + 1, q] = -r[nu + q]
+        _row_steps(Cx, Cu, Cy, t, dxs, dus, steps)
+        for i in range(nc):
+            dlams[t, i] = mu * ((c[t, i] - (lams[t, i] - lam_k[t, i]) / mu) + steps[i])
+    for i in range(xiT.shape[0]):
+        s = xiT[i]
         for j in range(ndx):
-            for l in range(ndx):
-                Vxx[j, l] = Ht[j, l]
-        for r in range(nxr):
-            i = xrows[r]
-            for j in range(ndx):
-                cij = Cx[t, i, j]
-                if cij != 0.0:
-                    g = mu * cij
-                    for l in range(ndx):
-                        Vxx[j, l] += g * Cx[t, i, l]
-        for p in range(nw):
-            for j in range(ndx):
-                mpj = Mwx[p, j]
-                if mpj != 0.0:
-                    for l in range(ndx):
-                        Vxx[j, l] += mpj * R[p, 1 + l]
-        for j in range(ndx):  # symmetrize, as the reference does
-            for l in range(j):
-                v = 0.5 * (Vxx[j, l] + Vxx[l, j])
-                Vxx[j, l] = v
-                Vxx[l, j] = v
-    return True
+            s += XiT[i, j] * dxs[N, j]
+        dlamT[i] = s
 
 
 @njit(cache=True, fastmath=False)

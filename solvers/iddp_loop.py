@@ -163,8 +163,10 @@ class CompiledLoop:
         z = zeroed
         self.derivs = (z(N), z((N, ndx)), z((N, nu)), z((N, nc)), z((N, nc, ndx)), z((N, nc, nu)), z((N, nc, ndx)),
                        z((N, nz, nz)), blob, hx, cT, CT.reshape(nT, ndx), hxx.reshape(ndx, ndx))
-        self.gains = (e((N, nu)), e((N, nu, ndx)), e((N, ndx)), e((N, ndx, ndx)), e((N, nc)), e((N, nc, ndx)),
-                      e(nT), e((nT, ndx)))
+        # the backward pass's stage factors (`iddp_kernels.backward_pass_factors`), two sets: a pass writes the one
+        # that does not hold the last accepted step's (``acc[0]``), whose K the solve reports (`outputs`); ξ_N, Ξ_N
+        Ls2, Ys2 = kernels.factor_buffers(N, nu, ndx, e, sets=2)
+        self.gains = (Ls2, Ys2, e(nT), e((nT, ndx)), np.zeros(1, np.int64))
         self.step = (e((N + 1, ndx)), e((N, nu)), e((N, nc)), e(nT))
         # a trial point and its values: x_t, u_t, [ℓ; c] per stage, ℓ and c apart, [h; c_N], c_N, α·δx_t
         self.trial = (e((N + 1, nx)), e((N, nu)), z((N, 1 + nc)), e(N), e((N, nc)), e(1 + nT), e(nT), e(ndx))
@@ -187,11 +189,14 @@ class CompiledLoop:
         flags = [opt.max_iter, opt.merit == "pdal", RHO_RULES[opt.rho_update], opt.proximal_center == "every_step"]
         return iterate, trace, restoration, reals, flags
 
-    @staticmethod
-    def outputs(out, iterate, trace, restoration):
-        """``(code, iterations, trace, restoration rows, xs, us, λ, λ_N, K, final)`` from a loop's return value."""
+    def outputs(self, out, iterate, trace, restoration):
+        """``(code, iterations, trace, restoration rows, xs, us, λ, λ_N, K, final)`` from a loop's return value; K is
+        the last accepted step's, from its stage factors (`iddp_kernels.feedback_gains`)."""
         xs, us, lams, lamT, _, _, _, K_last = iterate
         code, n_iter, accepted = int(out[0]), int(out[1]), bool(out[2])
+        if accepted:
+            Ls2, Ys2, acc = self.gains[0], self.gains[1], int(self.gains[4][0])
+            kernels.feedback_gains(Ls2[acc], Ys2[acc], K_last)
         final = dict(zip(("primal_residual", "dual_residual", "mu", "rho", "cost", "omega", "eta"), out[3:]))
         return (code, n_iter, trace[:n_iter], restoration[:n_iter], xs, us, lams, lamT, (K_last if accepted else None),
                 final)
@@ -511,7 +516,7 @@ def _full_step_ratio(v0, unit_merit, slope):
 def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, P, pT, x0,
                xs, us, lams, lamT, lam_k, lamT_k, dx0, K_last,
                costs, lx, lu, c, Cx, Cu, Cy, H, blob, hx, cT, CT, hxx,
-               k, K, a, A, xi, Xi, xiT, XiT,
+               Ls2, Ys2, xiT, XiT, acc,
                dxs, dus, dlams, dlamT,
                xt, ut, vals, tcosts, tc, tvals, tcT, adx,
                reals, flags, trace):
@@ -538,12 +543,15 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, P
             break
         v0 = kernels.merit_value(costs, h, c, cT, lam_k, lamT_k, mu, pd, lams, lamT, lams, lamT, 0.0)
         alpha, ratio = -1.0, 1.0
+        ws = 1 - acc[0]  # the factor set this iteration's passes write
+        Ls, Ys = Ls2[ws], Ys2[ws]
         while rho <= rho_max:
-            if not kernels.backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k,
-                                                mu, rho, k, K, a, A, xi, Xi, xiT, XiT):
+            if not kernels.backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k,
+                                                 mu, rho, xiT, XiT, Ls, Ys):
                 rho *= rho_inc
                 continue
-            kernels.linear_rollout_kernel(k, K, a, A, xi, Xi, xiT, XiT, dx0, dxs, dus, dlams, dlamT)
+            kernels.factor_rollout_kernel(Ls, Ys, Ys, c, lams, lam_k, mu, Cx, Cu, Cy, xiT, XiT, dx0, dxs, dus, dlams,
+                                          dlamT)
             slope = kernels.merit_slope_kernel(lx, lu, Cx, Cu, Cy, hx, CT, c, cT, lam_k, lamT_k, mu, dxs, dus, pd,
                                                lams, lamT, dlams, dlamT)
             ok, alpha, ratio = armijo_search(f_sv, f_tv, f_int, argp, resp, iw, w, P, pT, xs, dxs, us, dus,
@@ -566,7 +574,7 @@ def solve_loop(f_sd, f_td, f_sv, f_tv, f_int, f_diff, argp, resp, iw, w, pool, P
             code = C_FAILED
             break
         step_multipliers(lams, lamT, alpha, dlams, dlamT)
-        K_last[:, :, :] = K
+        acc[0] = ws  # K_last: these factors' (`CompiledLoop.outputs`)
         accepted = True
         write_row(trace[it], primal, dual, prox, mu, rho, alpha, v0, cost, omega, eta)
         n_iter = it + 1

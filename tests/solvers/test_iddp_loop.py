@@ -179,10 +179,12 @@ def test_filter_loop_through_restoration(monkeypatch):
 
 
 def test_failed_restoration_is_reported_alike():
-    """A UR5 `workspace` instance on which the default's restoration phase ends in failure (ζ reaches 10⁸ with
-    ‖c‖∞ ≈ 4·10⁻³: PROTOCOL.md's thirteenth round, held-out seed 145): both loops stop with the same diverged
-    status and message at the same iteration, with the same iterates."""
-    spec = ur5_waypoints.build(seed=145, velocity_weight=0.0, q0=[0.0] * 6, waypoint_spread=3.14159,
+    """A UR5 `workspace` instance on which the default's restoration phase ends in failure (ζ reaches its maximum
+    short of feasibility): both loops stop with the same diverged status and message at the same iteration, with the
+    same iterates. Seed 160 (of seeds 100–299, 160 and 204 end so with the stage-factor backward pass of
+    2026-12-22; seed 145, PROTOCOL.md's thirteenth round, did with the gain-matrix pass and converges now: such an
+    end depends on the rounding of the whole path)."""
+    spec = ur5_waypoints.build(seed=160, velocity_weight=0.0, q0=[0.0] * 6, waypoint_spread=3.14159,
                                terminal_rest="ee_velocity")
     ocp = transcribe(spec, VariationalIntegrator(), 0.01, compile=True)
     python, compiled, _ = _both(ocp, *initial_guess(spec, ocp), **_default_options())
