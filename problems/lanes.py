@@ -23,8 +23,8 @@ derivatives 13 % faster (1.14 -> 0.98 ms for 50 stages).
 
 gcc's register allocation grows faster than the function, so the algorithm is cut into functions of `CHUNK`
 operations (values crossing a cut go through the work array) spread over `FILES` sources compiled side by
-side: Solo-8's exact stage derivatives (234 744 operations) build in about 46 s on 2 cores at `OPT_FLAGS` and run
-about 5x faster per stage than the scalar ``-O2`` library (about 23 against 120 µs, AVX2).
+side: Solo-8's exact stage derivatives (234 744 operations) build in about 33 s on 2 cores at `OPT_FLAGS` and run
+about 6x faster per stage than the scalar ``-O2`` library (about 20 against 120 µs, AVX2).
 """
 from __future__ import annotations
 
