@@ -355,21 +355,6 @@ def factor_buffers(N: int, nu: int, ndx: int, alloc=np.empty, sets: int = 0) -> 
 
 
 @njit(cache=True, fastmath=False)
-def backward_pass_kernel(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
-                         k, K, a, A, xi, Xi, xiT, XiT):
-    """Fill the gain arrays; return False when a stage fails the inertia test: `backward_pass_factors` (its stage
-    factors allocated here), then `gains_from_factors`."""
-    N, ndx, nu = Cx.shape[0], Cx.shape[2], Cu.shape[2]
-    nw = nu + ndx
-    Ls, Ys = np.empty((N, nw, nw)), np.empty((N, nw, 1 + ndx))
-    if not backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
-                                 xiT, XiT, Ls, Ys):
-        return False
-    gains_from_factors(c, Cx, Cu, Cy, lams, lam_k, mu, Ls, Ys, k, K, a, A, xi, Xi)
-    return True
-
-
-@njit(cache=True, fastmath=False)
 def backward_pass_factors(H, lx, lu, c, Cx, Cu, Cy, hx, hxx, cT, CT, lams, lam_k, lamT, lamT_k, mu, rho,
                           xiT, XiT, Ls, Ys):
     """Eq. (17) condensed, stage by stage from N − 1 down, without its gains: the matrix

@@ -1,6 +1,6 @@
-"""The per-iteration sums of the compiled loop (`iddp_kernels.linear_rollout_kernel`, `merit_slope_kernel`,
-`lagrangian_gradient_inf`) against one-entry-at-a-time references written here in Python floats (IEEE doubles, no
-fused multiply-add).
+"""Per-iteration sums (`iddp_kernels.linear_rollout_kernel`, the rollout from gain matrices; `merit_slope_kernel`,
+`lagrangian_gradient_inf`, the compiled loop's) against one-entry-at-a-time references written here in Python floats
+(IEEE doubles, no fused multiply-add).
 
 The kernels run four rows per pass (rollout, slope) or accumulate a stage's gradient one constraint row at a time
 (gradient) for speed; every entry is still its own sum of the same terms in the same order, so kernel and reference
