@@ -912,8 +912,9 @@ class NonlinearRollout:
         Cx, Cu, Cy = d.Cx[:, :nd], d.Cu[:, :nd], d.Cy[:, :nd]
         rhs = np.concatenate([Cu @ bp.k[:, :, None] + d.c[:, :nd, None], Cx + Cu @ bp.K], axis=2)
         gains = -np.linalg.solve(Cy, rhs)
+        # other state gains: the pass's stage factors (which give its own step) no longer describe this rollout
         dxs, dus, _, _ = rollout(replace(bp, a=np.ascontiguousarray(gains[:, :, 0]),
-                                         A=np.ascontiguousarray(gains[:, :, 1:])), dx0)
+                                         A=np.ascontiguousarray(gains[:, :, 1:]), factors=None), dx0)
         return dxs, dus
 
     def trial(self, alpha: float):

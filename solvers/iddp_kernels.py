@@ -528,26 +528,10 @@ def factor_rollout_kernel(Ls, Ys, Y0, c, lams, lam_k, mu, Cx, Cu, Cy, xiT, XiT, 
     steps = np.empty(nc)
     for j in range(ndx):
         dxs[0, j] = dx0[j]
+    y0, Yx = Y0[:, :, 0], Ys[:, :, 1:]
     for t in range(N):
-        Y = Ys[t]
         L = Ls[t]
-        p = 0
-        while p + 3 < nw:  # r = y₀ + Y_x δx_t, four rows per pass (independent sums)
-            s0, s1, s2, s3 = Y0[t, p, 0], Y0[t, p + 1, 0], Y0[t, p + 2, 0], Y0[t, p + 3, 0]
-            for j in range(ndx):
-                x = dxs[t, j]
-                s0 += Y[p, 1 + j] * x
-                s1 += Y[p + 1, 1 + j] * x
-                s2 += Y[p + 2, 1 + j] * x
-                s3 += Y[p + 3, 1 + j] * x
-            r[p], r[p + 1], r[p + 2], r[p + 3] = s0, s1, s2, s3
-            p += 4
-        while p < nw:
-            s = Y0[t, p, 0]
-            for j in range(ndx):
-                s += Y[p, 1 + j] * dxs[t, j]
-            r[p] = s
-            p += 1
+        _affine_rows(y0, Yx, t, dxs[t], r, nw)  # r = y₀ + Y_x δx_t
         for i in range(nw - 1, -1, -1):
             x = r[i] / L[i, i]
             r[i] = x

@@ -94,8 +94,11 @@ def test_policy_rollout_reports_a_failed_evaluation():
     assert not np.any(np.asarray(res) <= 1e-11)
 
 
-def test_rollout_tangent_is_the_derivative_of_the_rolled_out_path(ur5_case):
-    """Central difference of the rolled-out states at α = ±h against `NonlinearRollout.tangent`.
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_rollout_tangent_is_the_derivative_of_the_rolled_out_path(ur5_case, backend):
+    """Central difference of the rolled-out states at α = ±h against `NonlinearRollout.tangent`, with the NumPy
+    backward pass and rollout and with the compiled ones (whose pass carries stage factors the tangent's other
+    state gains must override).
 
     Truncation error ≤ h²/6·|x'''| and the Newton solves' error ≤ tol/σ_min(F_y)/h; with h = 1e-4 and
     tol = 1e-11 both are ≲ 1e-6 of the tangent's size here, far below what a wrong term would give
@@ -103,12 +106,14 @@ def test_rollout_tangent_is_the_derivative_of_the_rolled_out_path(ur5_case):
     name, spec, integ, dt, ocp, xs, us = ur5_case
     lams, lamT = np.zeros((ocp.N, ocp.nc)), np.zeros(ocp.nT)
     d = ocp.derivatives(xs, us, lams, lamT)
-    bp = iddp.backward_pass(d, lams, lams, lamT, lamT, 10.0, 1e-6)
+    backward, rollout = ((iddp.backward_pass, iddp.linear_rollout) if backend == "numpy"
+                         else (iddp.backward_pass_compiled, iddp.linear_rollout_compiled))
+    bp = backward(d, lams, lams, lamT, lamT, 10.0, 1e-6)
     assert bp is not None
     dx0 = np.zeros(ocp.space.ndx)
     roll = iddp.NonlinearRollout(ocp)
     roll.set_policy(xs, us, bp, dx0, d.c[:, :ocp.n_dynamics])
-    tdx, tdu = roll.tangent(d, bp, dx0)
+    tdx, tdu = roll.tangent(d, bp, dx0, rollout)
     h = 1e-4
     paths = []
     for a in (h, -h):
